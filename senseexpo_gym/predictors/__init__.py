@@ -1,0 +1,7 @@
+"""Map predictors: the ``Predictor`` interface, non-learned defaults, learned networks, the registry."""
+
+from senseexpo_gym.predictors.base import Predictor, check_prediction
+from senseexpo_gym.predictors.heuristic import SmoothingPredictor, UniformPredictor
+from senseexpo_gym.predictors.registry import make_predictor, register_predictor, registered_predictors
+
+__all__ = ["Predictor", "check_prediction", "SmoothingPredictor", "UniformPredictor", "make_predictor", "register_predictor", "registered_predictors"]

@@ -1,0 +1,311 @@
+"""The robot's belief: the observed map built from lidar scans and the fused predicted map.
+
+Two (H, W) layers in the ground-truth grid's frame:
+
+* ``observed`` - uint8 codes FREE / UNKNOWN / OCCUPIED of what the lidar has seen (the paper's
+  global observation map, "only ground-truth information from the sensor"). Update rule: a
+  scan marks every cell its beams cross before the hit FREE and the hit cell OCCUPIED; only
+  UNKNOWN cells change, so a cell once observed keeps its first observation. Because the
+  update walks the noise-free ground-truth rays (range noise and dropout only affect the
+  reported ranges; dropped beams add nothing), observations never conflict and a wall cell
+  is never marked free.
+* ``predicted`` - float32 occupancy probabilities: 0.5 where nothing is known, the newest local
+  prediction where one was fused (:func:`fuse_newest_prediction`), and certain (0.0 free,
+  1.0 occupied) wherever a cell is observed.
+
+Counters kept incrementally (never a full-map pass per step): observed cells, observed
+coverage-region cells, and coverage-region cells that are *predicted free* (probability below
+``free_probability_threshold``, 0.10 as the paper's planning-map threshold; observed free cells
+have probability 0 so they count).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, NamedTuple, Sequence
+
+import numpy as np
+
+from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
+from senseexpo_gym.errors import ConfigError, PredictorError
+from senseexpo_gym.sensors import _raycast
+
+if TYPE_CHECKING:
+    from senseexpo_gym.sensors.lidar import LidarScan
+
+#: Prior occupancy probability of a cell nothing is known about.
+PRIOR_PROBABILITY = 0.5
+#: Paper's planning-map threshold: probability below it counts as predicted free.
+DEFAULT_FREE_PROBABILITY_THRESHOLD = 0.10
+
+# one-hot table: _ONE_HOT[channel, code]; channels (free, uncertain, obstacle) follow the codes' order.
+_ONE_HOT = np.eye(3, dtype=np.float32)
+assert (int(FREE), int(UNKNOWN), int(OCCUPIED)) == (0, 1, 2)
+
+
+class CellWindow(NamedTuple):
+    """A half-open rectangle of map cells ``rows [r0, r1) x cols [c0, c1)``; empty when r0 >= r1 or c0 >= c1."""
+
+    r0: int
+    r1: int
+    c0: int
+    c1: int
+
+    @property
+    def slices(self) -> tuple[slice, slice]:
+        """``(rows, cols)`` slices for indexing a map with this window."""
+        return slice(self.r0, self.r1), slice(self.c0, self.c1)
+
+    @property
+    def is_empty(self) -> bool:
+        return self.r0 >= self.r1 or self.c0 >= self.c1
+
+
+EMPTY_WINDOW = CellWindow(0, 0, 0, 0)
+
+
+class BeliefUpdate(NamedTuple):
+    """What one scan integration changed, for callers that keep their own counters incrementally.
+
+    Attributes:
+        window: bounding window of every cell whose observed code (and predicted value) changed.
+        newly_observed_cells: cells that went from UNKNOWN to observed.
+        newly_free_cells / newly_occupied_cells: the same split by the code observed.
+        newly_observed_coverage_cells: newly observed cells inside the coverage region.
+        predicted_free_coverage_delta: change of ``BeliefMap.predicted_free_coverage_cells``.
+    """
+
+    window: CellWindow
+    newly_observed_cells: int
+    newly_free_cells: int
+    newly_occupied_cells: int
+    newly_observed_coverage_cells: int
+    predicted_free_coverage_delta: int
+
+
+def fuse_newest_prediction(predicted: np.ndarray, observed: np.ndarray, probabilities: np.ndarray) -> None:
+    """The one fusion rule: every still-unobserved cell takes the newest local prediction, in place.
+
+    Follows SenseExpo (Sec. Problem Definition): the global predicted map is built by
+    concatenating the local predicted maps over time, so a newer prediction replaces an older
+    one; observed cells keep their certain 0/1 value. All three arrays cover the same window.
+    """
+    np.copyto(predicted, probabilities, where=observed == UNKNOWN)
+
+
+class BeliefMap:
+    """Observed and predicted layers of one episode, with incremental counters (see the module docstring)."""
+
+    def __init__(self, shape: tuple[int, int], resolution_m: float, origin_m: tuple[float, float] = (0.0, 0.0),
+                 coverage_mask: np.ndarray | None = None,
+                 free_probability_threshold: float = DEFAULT_FREE_PROBABILITY_THRESHOLD) -> None:
+        try:
+            h, w = (int(s) for s in shape)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"BeliefMap shape must be (height, width) integers, got {shape!r}") from exc
+        if h < 1 or w < 1:
+            raise ConfigError(f"BeliefMap shape must be positive, got {shape!r}")
+        if not (isinstance(resolution_m, (int, float, np.number)) and math.isfinite(resolution_m) and resolution_m > 0):
+            raise ConfigError(f"BeliefMap resolution_m must be a positive number, got {resolution_m!r}")
+        try:
+            origin = (float(origin_m[0]), float(origin_m[1]))
+        except (TypeError, ValueError, IndexError) as exc:
+            raise ConfigError(f"BeliefMap origin_m must be (x, y) in metres, got {origin_m!r}") from exc
+        if not all(math.isfinite(v) for v in origin):
+            raise ConfigError(f"BeliefMap origin_m must be finite, got {origin_m!r}")
+        thr = free_probability_threshold
+        if not (isinstance(thr, (int, float, np.number)) and 0.0 < thr <= 1.0):
+            raise ConfigError(f"BeliefMap free_probability_threshold must be in (0, 1], got {thr!r}")
+        if coverage_mask is None:
+            coverage = np.zeros((h, w), dtype=bool)
+        else:
+            coverage = np.asarray(coverage_mask)
+            if coverage.shape != (h, w) or coverage.dtype != bool:
+                raise ConfigError(f"BeliefMap coverage_mask must be a bool array of shape {(h, w)}, "
+                                  f"got {coverage.dtype} {coverage.shape}")
+            coverage = np.ascontiguousarray(coverage).copy()
+        coverage.setflags(write=False)
+
+        self.shape = (h, w)
+        self.resolution_m = float(resolution_m)
+        self.origin_m = origin
+        self.free_probability_threshold = float(thr)
+        self.coverage_mask = coverage
+        self.coverage_cells = int(np.count_nonzero(coverage))
+        self._observed = np.empty((h, w), dtype=np.uint8)
+        self._predicted = np.empty((h, w), dtype=np.float32)
+        self._observed_view = self._observed.view()
+        self._observed_view.setflags(write=False)
+        self._predicted_view = self._predicted.view()
+        self._predicted_view.setflags(write=False)
+        self.reset()
+
+    @classmethod
+    def for_grid(cls, grid: OccupancyGrid, with_coverage: bool = True,
+                 free_probability_threshold: float = DEFAULT_FREE_PROBABILITY_THRESHOLD) -> "BeliefMap":
+        """An empty belief in ``grid``'s frame, counting coverage over ``grid.coverage`` when asked."""
+        return cls(grid.shape, grid.resolution_m, grid.origin_m, grid.coverage if with_coverage else None,
+                   free_probability_threshold)
+
+    def reset(self) -> None:
+        """Forget everything (all UNKNOWN, prior 0.5), reusing the buffers."""
+        self._observed.fill(UNKNOWN)
+        self._predicted.fill(PRIOR_PROBABILITY)
+        self.observed_cells = 0
+        self.observed_coverage_cells = 0
+        self.predicted_free_coverage_cells = self.coverage_cells if PRIOR_PROBABILITY < self.free_probability_threshold else 0
+
+    # ------------------------------------------------------------------ frame
+    # The grid's coordinate conventions, reused as-is (they read shape, origin_m, resolution_m).
+    world_to_cell = OccupancyGrid.world_to_cell
+    cell_to_world = OccupancyGrid.cell_to_world
+    cell_of = OccupancyGrid.cell_of
+    contains_cell = OccupancyGrid.contains_cell
+
+    @property
+    def frame(self) -> tuple:
+        """``(shape, resolution_m, origin_m)``, comparable with ``Lidar.frame`` and ``LidarScan.frame``."""
+        return (self.shape, self.resolution_m, self.origin_m)
+
+    @property
+    def observed(self) -> np.ndarray:
+        """(H, W) uint8 codes FREE / UNKNOWN / OCCUPIED (read-only view)."""
+        return self._observed_view
+
+    @property
+    def predicted(self) -> np.ndarray:
+        """(H, W) float32 occupancy probabilities (read-only view)."""
+        return self._predicted_view
+
+    # ------------------------------------------------------------------ scans
+    def integrate_scan(self, pose: Pose | Sequence[float], scan: "LidarScan") -> BeliefUpdate:
+        """Mark the cells along each non-dropped beam of ``scan`` (taken at ``pose``) as documented above."""
+        if scan.frame != self.frame:
+            raise ConfigError(f"scan was taken on a grid with frame {scan.frame}, the belief map has {self.frame}")
+        pose = Pose(*map(float, pose))
+        if pose != scan.pose:
+            raise ConfigError(f"integrate_scan pose {pose} differs from the pose the scan was taken at {scan.pose}")
+        row0, col0 = self.world_to_cell(pose.x_m, pose.y_m)
+        stats = _raycast.new_stats()
+        _raycast.mark_beams(
+            self._observed, self._predicted, self.coverage_mask, row0, col0, scan.directions,
+            scan.max_range_m / self.resolution_m, scan.hits, scan.end_cells_rc, scan.dropped,
+            self.free_probability_threshold, stats,
+        )
+        return self._commit_kernel_stats(stats)
+
+    def _kernel_state(self) -> tuple:
+        """Package-internal (used by ``Lidar.scan_into``): the writable buffers, threshold and a fresh stats vector."""
+        return self._observed, self._predicted, self.coverage_mask, self.free_probability_threshold, _raycast.new_stats()
+
+    def _commit_kernel_stats(self, stats: np.ndarray) -> BeliefUpdate:
+        """Package-internal: fold a marking kernel's statistics into the counters and describe the update."""
+        new_observed = int(stats[_raycast.STAT_NEW_OBSERVED])
+        if new_observed == 0:
+            return BeliefUpdate(EMPTY_WINDOW, 0, 0, 0, 0, 0)
+        new_coverage = int(stats[_raycast.STAT_NEW_COVERAGE])
+        pred_delta = int(stats[_raycast.STAT_PRED_FREE_COVERAGE_DELTA])
+        self.observed_cells += new_observed
+        self.observed_coverage_cells += new_coverage
+        self.predicted_free_coverage_cells += pred_delta
+        window = CellWindow(int(stats[_raycast.STAT_ROW_MIN]), int(stats[_raycast.STAT_ROW_MAX]) + 1,
+                            int(stats[_raycast.STAT_COL_MIN]), int(stats[_raycast.STAT_COL_MAX]) + 1)
+        return BeliefUpdate(window, new_observed, int(stats[_raycast.STAT_NEW_FREE]),
+                            int(stats[_raycast.STAT_NEW_OCCUPIED]), new_coverage, pred_delta)
+
+    # ------------------------------------------------------------------ predictor windows
+    def window_bounds(self, center_rc: tuple[int, int], side_cells: int) -> tuple[CellWindow, CellWindow]:
+        """The square window of side ``side_cells`` whose cell ``(S//2, S//2)`` is ``center_rc``.
+
+        Returns ``(on_map, in_window)``: the on-map part in map cells and the same part in
+        window coordinates (both empty when the window lies entirely off the map).
+        """
+        r, c = _as_cell(center_rc)
+        s = _as_side(side_cells)
+        top, left = r - s // 2, c - s // 2
+        h, w = self.shape
+        r0, r1 = max(top, 0), min(top + s, h)
+        c0, c1 = max(left, 0), min(left + s, w)
+        if r0 >= r1 or c0 >= c1:
+            return EMPTY_WINDOW, EMPTY_WINDOW
+        return CellWindow(r0, r1, c0, c1), CellWindow(r0 - top, r1 - top, c0 - left, c1 - left)
+
+    def local_window(self, center_rc: tuple[int, int], side_cells: int = 256) -> np.ndarray:
+        """Predictor input (paper encoding): float32 (3, S, S) binary channels free / uncertain / obstacle
+        of the observed map around ``center_rc`` (see :meth:`window_bounds`); off-map cells are uncertain."""
+        out = np.empty((3, _as_side(side_cells), _as_side(side_cells)), dtype=np.float32)
+        return self.local_window_into(center_rc, out)
+
+    def local_window_into(self, center_rc: tuple[int, int], out: np.ndarray) -> np.ndarray:
+        """:meth:`local_window` written into a preallocated float32 (3, S, S) buffer; returns ``out``."""
+        if not (isinstance(out, np.ndarray) and out.dtype == np.float32 and out.ndim == 3
+                and out.shape[0] == 3 and out.shape[1] == out.shape[2] and out.shape[1] >= 1):
+            raise ConfigError(f"local window buffer must be a float32 (3, S, S) array, got "
+                              f"{getattr(out, 'dtype', type(out).__name__)} {getattr(out, 'shape', '')}")
+        on_map, in_window = self.window_bounds(center_rc, out.shape[1])
+        out[0] = 0.0
+        out[1] = 1.0
+        out[2] = 0.0
+        if not on_map.is_empty:
+            out[(slice(None), *in_window.slices)] = _ONE_HOT[:, self._observed[on_map.slices]]
+        return out
+
+    def predicted_window(self, center_rc: tuple[int, int], side_cells: int = 256, out: np.ndarray | None = None) -> np.ndarray:
+        """float32 (S, S) copy of ``predicted`` around ``center_rc`` (same window as :meth:`local_window`);
+        off-map cells hold the prior 0.5. Writes into ``out`` when given."""
+        s = _as_side(side_cells)
+        if out is None:
+            out = np.empty((s, s), dtype=np.float32)
+        elif not (isinstance(out, np.ndarray) and out.dtype == np.float32 and out.shape == (s, s)):
+            raise ConfigError(f"predicted window buffer must be a float32 ({s}, {s}) array, got "
+                              f"{getattr(out, 'dtype', type(out).__name__)} {getattr(out, 'shape', '')}")
+        on_map, in_window = self.window_bounds(center_rc, s)
+        out.fill(PRIOR_PROBABILITY)
+        if not on_map.is_empty:
+            out[in_window.slices] = self._predicted[on_map.slices]
+        return out
+
+    def fuse_prediction(self, center_rc: tuple[int, int], probabilities: np.ndarray) -> CellWindow:
+        """Write a local (S, S) float32 occupancy prediction centred on ``center_rc`` into ``predicted``
+        with :func:`fuse_newest_prediction`; returns the on-map window written (observed cells unchanged)."""
+        probabilities = _check_probabilities(probabilities)
+        on_map, in_window = self.window_bounds(center_rc, probabilities.shape[0])
+        if on_map.is_empty:
+            return EMPTY_WINDOW
+        target = self._predicted[on_map.slices]
+        coverage = self.coverage_mask[on_map.slices]
+        thr = self.free_probability_threshold
+        before = int(np.count_nonzero((target < thr) & coverage))
+        fuse_newest_prediction(target, self._observed[on_map.slices], probabilities[in_window.slices])
+        self.predicted_free_coverage_cells += int(np.count_nonzero((target < thr) & coverage)) - before
+        return on_map
+
+
+def _as_cell(center_rc: tuple[int, int]) -> tuple[int, int]:
+    try:
+        r, c = center_rc
+        if isinstance(r, (bool, np.bool_)) or isinstance(c, (bool, np.bool_)) or int(r) != r or int(c) != c:
+            raise ValueError
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"center_rc must be an integer (row, col) cell, got {center_rc!r}") from exc
+    return int(r), int(c)
+
+
+def _as_side(side_cells: int) -> int:
+    if isinstance(side_cells, bool) or not isinstance(side_cells, (int, np.integer)) or side_cells < 1:
+        raise ConfigError(f"side_cells must be an integer >= 1, got {side_cells!r}")
+    return int(side_cells)
+
+
+def _check_probabilities(probabilities: np.ndarray) -> np.ndarray:
+    """Validate a predictor's local output: a square float32 (S, S) array of finite values in [0, 1]."""
+    if not isinstance(probabilities, np.ndarray):
+        raise PredictorError(f"prediction must be a numpy array, got {type(probabilities).__name__}")
+    if probabilities.dtype != np.float32:
+        raise PredictorError(f"prediction must be float32, got {probabilities.dtype}")
+    if probabilities.ndim != 2 or probabilities.shape[0] != probabilities.shape[1] or probabilities.shape[0] < 1:
+        raise PredictorError(f"prediction must be a square (S, S) array, got shape {probabilities.shape}")
+    lo, hi = float(probabilities.min()), float(probabilities.max())
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo >= 0.0 and hi <= 1.0):
+        raise PredictorError(f"prediction values must be finite probabilities in [0, 1], got range [{lo}, {hi}]")
+    return probabilities

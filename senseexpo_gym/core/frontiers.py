@@ -1,0 +1,183 @@
+"""Frontier detection on the observed map: masks, connected regions, an incremental counter and a reachability check.
+
+A *frontier cell* (Yamauchi 1997) is an observed FREE cell with at least one 4-neighbour
+that is UNKNOWN. Cells beyond the map border count as not unknown: the map edge is not a
+frontier. Every function here reads only the observed map (codes FREE / UNKNOWN / OCCUPIED
+of :mod:`senseexpo_gym.core.grid`), never the ground truth.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from senseexpo_gym.core.grid import FREE, UNKNOWN
+from senseexpo_gym.errors import ConfigError, MapContentError
+
+#: A half-open rectangular map window ``(row0, row1, col0, col1)``, as ``ExplorationMetrics.update_window`` takes.
+Window = tuple[int, int, int, int]
+
+
+def boundary_mask(inside: np.ndarray, outside: np.ndarray) -> np.ndarray:
+    """Cells of ``inside`` with at least one 4-neighbour in ``outside`` (both (H, W) bool; off-map counts as not outside)."""
+    inside = np.asarray(inside, dtype=bool)
+    outside = np.asarray(outside, dtype=bool)
+    near_outside = np.zeros_like(outside)
+    near_outside[1:, :] |= outside[:-1, :]
+    near_outside[:-1, :] |= outside[1:, :]
+    near_outside[:, 1:] |= outside[:, :-1]
+    near_outside[:, :-1] |= outside[:, 1:]
+    return inside & near_outside
+
+
+def frontier_mask(observed: np.ndarray) -> np.ndarray:
+    """(H, W) bool mask of the frontier cells: observed FREE cells with a 4-neighbour UNKNOWN."""
+    observed = _check_codes(observed)
+    return boundary_mask(observed == FREE, observed == UNKNOWN)
+
+
+@dataclass(frozen=True)
+class FrontierRegions:
+    """Connected frontier regions (8-connected) of at least ``min_size_cells`` cells.
+
+    Attributes:
+        labels: (H, W) int32 region index per cell, -1 off every kept region.
+        sizes_cells: (K,) int64 number of cells per region.
+        centroids_rc: (K, 2) float64 mean (row, col) index of each region's cells.
+    """
+
+    labels: np.ndarray
+    sizes_cells: np.ndarray
+    centroids_rc: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return int(self.sizes_cells.shape[0])
+
+    def members_rc(self, region: int) -> np.ndarray:
+        """(n, 2) int64 (row, col) of the cells of one region."""
+        return np.argwhere(self.labels == region)
+
+    def all_members_rc(self) -> list[np.ndarray]:
+        """(n_k, 2) int64 (row, col) cells of every region, in region order (one pass over the map)."""
+        cells = np.argwhere(self.labels >= 0)
+        labels = self.labels[cells[:, 0], cells[:, 1]]
+        order = np.argsort(labels, kind="stable")
+        bounds = np.searchsorted(labels[order], np.arange(self.count + 1))
+        return [cells[order[bounds[k] : bounds[k + 1]]] for k in range(self.count)]
+
+
+def frontier_regions(observed: np.ndarray, min_size_cells: int = 1) -> FrontierRegions:
+    """Connected regions of the frontier mask (8-connected), dropping those smaller than ``min_size_cells``."""
+    if int(min_size_cells) < 1:
+        raise ConfigError(f"min_size_cells must be >= 1, got {min_size_cells!r}")
+    return regions_of_mask(frontier_mask(observed), int(min_size_cells))
+
+
+def regions_of_mask(mask: np.ndarray, min_size_cells: int = 1) -> FrontierRegions:
+    """8-connected regions of any bool cell mask with their sizes and centroids (the mask need not be a frontier).
+
+    The labelling runs on the bounding box of the mask only (frontiers of a partly explored
+    map cover a small part of it).
+    """
+    mask = np.asarray(mask, dtype=bool)
+    labels = np.full(mask.shape, -1, dtype=np.int32)
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if rows.size == 0:
+        return FrontierRegions(labels=labels, sizes_cells=np.zeros(0, np.int64), centroids_rc=np.zeros((0, 2)))
+    r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+    count, crop_labels, stats, centroids_xy = cv2.connectedComponentsWithStats(mask[r0:r1, c0:c1].view(np.uint8), connectivity=8)
+    sizes = stats[1:, cv2.CC_STAT_AREA].astype(np.int64)
+    keep = np.flatnonzero(sizes >= min_size_cells)
+    remap = np.full(count, -1, dtype=np.int32)
+    remap[keep + 1] = np.arange(keep.size, dtype=np.int32)
+    labels[r0:r1, c0:c1] = remap[crop_labels]
+    # OpenCV centroids are (x, y) = (col, row) of pixel indices: exactly the mean index.
+    centroids_rc = centroids_xy[1:][keep][:, ::-1].astype(np.float64) + np.array([r0, c0], dtype=np.float64)
+    return FrontierRegions(labels=labels, sizes_cells=sizes[keep], centroids_rc=np.ascontiguousarray(centroids_rc))
+
+
+class FrontierTracker:
+    """Keeps the frontier mask and its cell ``count`` up to date from the windows of the map that changed.
+
+    Only the changed window grown by one cell can change frontier status (a cell's status
+    depends on itself and its 4-neighbours), so :meth:`update` touches just that region.
+    """
+
+    def __init__(self, shape: tuple[int, int]) -> None:
+        h, w = (int(s) for s in shape)
+        if h < 1 or w < 1:
+            raise ConfigError(f"FrontierTracker shape must be positive, got {shape!r}")
+        self.shape = (h, w)
+        self.mask = np.zeros((h, w), dtype=bool)
+        self.count = 0
+
+    def reset(self, observed: np.ndarray) -> int:
+        """Recompute everything from ``observed``; returns the frontier cell count."""
+        observed = self._check(observed)
+        self.mask = frontier_mask(observed)
+        self.count = int(np.count_nonzero(self.mask))
+        return self.count
+
+    def update(self, observed: np.ndarray, window: Window | None) -> int:
+        """Account for a change of ``observed`` inside ``window`` (``None`` = whole map); returns the new count."""
+        observed = self._check(observed)
+        if window is None:
+            return self.reset(observed)
+        h, w = self.shape
+        r0, r1, c0, c1 = _clipped_window(window, h, w)
+        if r0 >= r1 or c0 >= c1:
+            return self.count
+        # Cells whose status may change: the window grown by one cell.
+        ur0, ur1, uc0, uc1 = max(r0 - 1, 0), min(r1 + 1, h), max(c0 - 1, 0), min(c1 + 1, w)
+        # Their neighbours are needed to decide: grow once more for the computation.
+        pr0, pr1, pc0, pc1 = max(ur0 - 1, 0), min(ur1 + 1, h), max(uc0 - 1, 0), min(uc1 + 1, w)
+        local = frontier_mask(observed[pr0:pr1, pc0:pc1])[ur0 - pr0 : ur1 - pr0, uc0 - pc0 : uc1 - pc0]
+        target = self.mask[ur0:ur1, uc0:uc1]
+        self.count += int(np.count_nonzero(local)) - int(np.count_nonzero(target))
+        target[...] = local
+        return self.count
+
+    def _check(self, observed: np.ndarray) -> np.ndarray:
+        observed = _check_codes(observed)
+        if observed.shape != self.shape:
+            raise MapContentError(f"FrontierTracker built for shape {self.shape}, got an observed map of shape {observed.shape}")
+        return observed
+
+
+def reachable_frontier_exists(observed: np.ndarray, cost_weights: np.ndarray, robot_rc: tuple[int, int]) -> bool:
+    """True when a frontier cell, or a cell 8-adjacent to one, is joined to the robot through passable cells.
+
+    Passable means a finite ``cost_weights`` entry; connectivity is 8-neighbour, as the
+    navigator's grid search. A robot standing on an impassable cell (inflation can cover it)
+    starts from the nearest passable cell within the navigator's start-escape radius, see
+    :func:`senseexpo_gym.policies.path_costs.reachable_mask`.
+    """
+    from senseexpo_gym.policies.path_costs import reachable_mask  # local import: policies depend on core, not back
+
+    frontier = frontier_mask(observed)
+    if not frontier.any():
+        return False
+    reachable = reachable_mask(cost_weights, robot_rc)
+    near_frontier = cv2.dilate(frontier.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    return bool(np.any(reachable & near_frontier))
+
+
+# ---------------------------------------------------------------------- helpers
+def _check_codes(observed: np.ndarray) -> np.ndarray:
+    observed = np.asarray(observed)
+    if observed.ndim != 2:
+        raise MapContentError(f"observed map must be a 2-D array of cell codes, got shape {observed.shape}")
+    if observed.dtype != np.uint8:
+        raise MapContentError(f"observed map must be uint8 codes FREE/UNKNOWN/OCCUPIED, got dtype {observed.dtype}")
+    return observed
+
+
+def _clipped_window(window: Window, h: int, w: int) -> tuple[int, int, int, int]:
+    try:
+        r0, r1, c0, c1 = (int(v) for v in window)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"window must be (row0, row1, col0, col1) integers, got {window!r}") from exc
+    return max(r0, 0), min(r1, h), max(c0, 0), min(c1, w)

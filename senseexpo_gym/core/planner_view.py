@@ -1,0 +1,81 @@
+"""What a planner may read of the world: the belief (never the ground truth) and the robot's state.
+
+The environment hands a :class:`PlannerView` to policies through ``info["planner_view"]``;
+its arrays are read-only views of the env's own buffers (no copy per step).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from senseexpo_gym.core.grid import Pose
+
+
+@dataclass(frozen=True)
+class PlannerView:
+    """Read-only belief state for planners.
+
+    Attributes:
+        observed: (H, W) uint8 codes FREE / UNKNOWN / OCCUPIED of the map observed so far.
+        predicted: (H, W) float32 occupancy probabilities of the fused predicted map
+            (observed cells are certain: 0 free, 1 occupied).
+        cost_weights: (H, W) float32 A* weights of the navigator (np.inf = impassable for
+            the robot disk; unknown cells cost extra). Path costs from it match how the robot drives.
+        pose: the robot pose in world metres / radians.
+        resolution_m: metres per cell; origin_m: world (x, y) of the lower-left map corner.
+        sensor_range_m: the lidar's maximum range (for information-gain raycasts).
+        robot_radius_m: the robot disk's radius.
+        step: the time step T of the episode.
+    """
+
+    observed: np.ndarray
+    predicted: np.ndarray
+    cost_weights: np.ndarray
+    pose: Pose
+    resolution_m: float
+    origin_m: tuple[float, float]
+    sensor_range_m: float
+    robot_radius_m: float
+    step: int = 0
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.observed.shape  # type: ignore[return-value]
+
+    @property
+    def robot_cell(self) -> tuple[int, int]:
+        """(row, col) of the cell holding the robot centre."""
+        return self.world_to_cell_index(self.pose.x_m, self.pose.y_m)
+
+    def world_to_cell_index(self, x_m: float, y_m: float) -> tuple[int, int]:
+        """Integer (row, col) of the cell containing a world point (row 0 is the map's top)."""
+        h = self.shape[0]
+        col = int(np.floor((x_m - self.origin_m[0]) / self.resolution_m))
+        row = int(np.floor(h - (y_m - self.origin_m[1]) / self.resolution_m))
+        return row, col
+
+    def cell_centre_m(self, row: float, col: float) -> tuple[float, float]:
+        """World (x, y) in metres of the centre of cell (row, col)."""
+        h = self.shape[0]
+        return (self.origin_m[0] + (col + 0.5) * self.resolution_m, self.origin_m[1] + (h - row - 0.5) * self.resolution_m)
+
+    def action_for(self, x_m: float, y_m: float) -> np.ndarray:
+        """The env action (float32 (2,) in [-1, 1]) that commands the goal (x_m, y_m): see ``goal_from_action``."""
+        h, w = self.shape
+        ax = 2.0 * (x_m - self.origin_m[0]) / (w * self.resolution_m) - 1.0
+        ay = 2.0 * (y_m - self.origin_m[1]) / (h * self.resolution_m) - 1.0
+        return np.clip(np.array([ax, ay], dtype=np.float32), -1.0, 1.0)
+
+    def action_for_cell(self, row: float, col: float) -> np.ndarray:
+        """The env action that commands the centre of cell (row, col)."""
+        return self.action_for(*self.cell_centre_m(row, col))
+
+
+def goal_from_action(action: np.ndarray, shape: tuple[int, int], resolution_m: float, origin_m: tuple[float, float]) -> tuple[float, float]:
+    """Inverse of :meth:`PlannerView.action_for`: [-1, 1]^2 spans the map's extent, (-1, -1) = lower-left corner."""
+    h, w = shape
+    x = origin_m[0] + (float(action[0]) + 1.0) * 0.5 * w * resolution_m
+    y = origin_m[1] + (float(action[1]) + 1.0) * 0.5 * h * resolution_m
+    return x, y

@@ -1,0 +1,191 @@
+"""The one configuration object of the exploration environment, its defaults and named presets.
+
+Every knob has one documented default here (HighwayEnv's ``default_config`` habit);
+presets such as ``"mapex"`` are configurations, not code paths. Build one with
+:func:`make_config` from a preset name plus (possibly nested) overrides::
+
+    make_config("mapex", max_steps=500, lidar={"num_beams": 720})
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+from senseexpo_gym.errors import ConfigError
+from senseexpo_gym.robot.body import RobotConfig
+from senseexpo_gym.sensors.lidar import LidarConfig
+
+MAP_SOURCES = ("procedural", "collection", "file")
+MAP_PICKS = ("fixed", "random", "per-seed")
+START_MODES = ("published", "random")
+
+
+@dataclass(frozen=True)
+class ExplorationConfig:
+    """Everything that defines an exploration episode (units in the field names).
+
+    Map:
+        map_source: ``"procedural"`` (generated floor plans, the embedded default),
+            ``"collection"`` (a named real-map collection under the data root) or ``"file"``.
+        map_collection: collection name for ``"collection"``: ``"kth"``, ``"kth-xml"``,
+            ``"houseexpo"``, ``"houseexpo-json"``, ``"mrpb"``.
+        map_path: a map file or folder for ``"file"``.
+        map_pick: which map each reset uses: ``"fixed"`` (``map_index``), ``"random"``
+            (drawn with the env's ``np_random``), ``"per-seed"`` (the reset seed picks it:
+            map ``seed % count``; for procedural maps the seed is the generator's seed).
+        map_index: the map used by ``"fixed"`` (for procedural maps: the generator seed).
+        floorplan_preset: generator preset for procedural maps (``"flat"``, ``"house"``, ``"office"``).
+        data_root: folder with the real maps (default: ``$SENSEEXPO_DATA`` or ``../shared/maps``).
+        resolution_m: metres per cell of the simulation grid.
+    Start:
+        start_mode: ``"published"`` (the map's published start poses when it has any, drawn
+            with ``np_random``) or ``"random"`` (a random free pose).
+        start_clearance_m: free space around a random start pose.
+    Sensor / robot / motion:
+        lidar: :class:`LidarConfig`; robot: :class:`RobotConfig` (radius, step length).
+        unknown_cost: extra A* cost per unknown cell (0 = unknown is as cheap as free).
+        goal_tolerance_m: distance at which a commanded goal counts as reached.
+    Episode:
+        max_steps: time steps before ``truncated``.
+        coverage_target: ``terminated`` once observed coverage reaches it (1.0 = only when
+            exploration is complete).
+        frontier_check_every_steps: how often the full reachable-frontier check runs (the
+            incremental frontier count runs every step).
+    Prediction / observation:
+        window_cells: side of the square local window fed to the predictor (cells).
+        overview_cells: side of the fixed-size global overview image (cells of the image).
+        predictor: registered predictor name (``"none"``, ``"smoothing"``, ...), a checkpoint
+            path, or a :class:`~senseexpo_gym.predictors.base.Predictor` instance.
+        predict_every_steps: run the predictor every this many steps (1 = every step).
+    Reward:
+        reward_per_m2: reward per square metre of newly observed coverage region.
+        step_cost: constant subtracted every step.
+    """
+
+    map_source: str = "procedural"
+    map_collection: str | None = None
+    map_path: str | None = None
+    map_pick: str = "per-seed"
+    map_index: int = 0
+    floorplan_preset: str = "office"
+    data_root: str | None = None
+    resolution_m: float = 0.1
+
+    start_mode: str = "published"
+    start_clearance_m: float = 0.4
+
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    unknown_cost: float = 2.0
+    goal_tolerance_m: float = 0.3
+
+    max_steps: int = 1000
+    coverage_target: float = 1.0
+    frontier_check_every_steps: int = 25
+
+    window_cells: int = 256
+    overview_cells: int = 128
+    predictor: Any = "smoothing"
+    predict_every_steps: int = 5
+
+    reward_per_m2: float = 1.0
+    step_cost: float = 0.0
+
+    def __post_init__(self) -> None:
+        def bad(name: str, why: str) -> ConfigError:
+            return ConfigError(f"ExplorationConfig.{name} = {getattr(self, name)!r}: {why}")
+
+        if self.map_source not in MAP_SOURCES:
+            raise bad("map_source", f"must be one of {MAP_SOURCES}")
+        if self.map_source == "collection" and not self.map_collection:
+            raise bad("map_collection", "a collection name is required when map_source='collection'")
+        if self.map_source == "file" and not self.map_path:
+            raise bad("map_path", "a path is required when map_source='file'")
+        if self.map_pick not in MAP_PICKS:
+            raise bad("map_pick", f"must be one of {MAP_PICKS}")
+        if self.map_index < 0:
+            raise bad("map_index", "must be >= 0")
+        if self.start_mode not in START_MODES:
+            raise bad("start_mode", f"must be one of {START_MODES}")
+        if not (math.isfinite(self.resolution_m) and 0.01 <= self.resolution_m <= 1.0):
+            raise bad("resolution_m", "must be within [0.01, 1.0] metres per cell")
+        if not self.start_clearance_m >= 0:
+            raise bad("start_clearance_m", "must be >= 0")
+        if not isinstance(self.lidar, LidarConfig):
+            raise bad("lidar", "must be a LidarConfig (or a dict of its fields via make_config)")
+        if not isinstance(self.robot, RobotConfig):
+            raise bad("robot", "must be a RobotConfig (or a dict of its fields via make_config)")
+        if not (math.isfinite(self.unknown_cost) and self.unknown_cost >= 0):
+            raise bad("unknown_cost", "must be a finite number >= 0")
+        if not self.goal_tolerance_m > 0:
+            raise bad("goal_tolerance_m", "must be > 0")
+        if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
+            raise bad("max_steps", "must be an integer >= 1")
+        if not 0 < self.coverage_target <= 1:
+            raise bad("coverage_target", "must be in (0, 1]")
+        if not self.frontier_check_every_steps >= 1:
+            raise bad("frontier_check_every_steps", "must be >= 1")
+        if not (isinstance(self.window_cells, int) and 16 <= self.window_cells <= 1024 and self.window_cells % 16 == 0):
+            raise bad("window_cells", "must be a multiple of 16 within [16, 1024] (a window larger than any sensible map is refused)")
+        if not (isinstance(self.overview_cells, int) and 16 <= self.overview_cells <= 1024):
+            raise bad("overview_cells", "must be an integer within [16, 1024]")
+        if not (isinstance(self.predict_every_steps, int) and self.predict_every_steps >= 1):
+            raise bad("predict_every_steps", "must be an integer >= 1")
+        if not math.isfinite(self.reward_per_m2):
+            raise bad("reward_per_m2", "must be finite")
+        if not (math.isfinite(self.step_cost) and self.step_cost >= 0):
+            raise bad("step_cost", "must be a finite number >= 0")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form (nested dicts) for logs and result files; a predictor instance becomes its name."""
+        out = dataclasses.asdict(self)
+        if not isinstance(self.predictor, str):
+            out["predictor"] = getattr(self.predictor, "name", type(self.predictor).__name__)
+        return out
+
+
+#: Named presets: overrides of the defaults. ``"mapex"`` is MapEx's KTH setup
+#: (10 cells per metre, 20 m range, 2500 beams over 360 degrees, 0.3 m per step, 1000 steps).
+PRESETS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "mapex": {
+        "resolution_m": 0.1,
+        "lidar": {"num_beams": 2500, "fov_rad": 2 * math.pi, "max_range_m": 20.0},
+        "robot": {"step_length_m": 0.3},
+        "max_steps": 1000,
+    },
+}
+
+
+def make_config(preset: str | ExplorationConfig = "default", **overrides: Any) -> ExplorationConfig:
+    """A config from a preset name (or a config) plus overrides; nested ``lidar`` / ``robot`` take dicts."""
+    if isinstance(preset, ExplorationConfig):
+        base = preset
+    elif preset in PRESETS:
+        base = _apply(ExplorationConfig(), PRESETS[preset])
+    else:
+        raise ConfigError(f"unknown config preset {preset!r}; known presets: {sorted(PRESETS)}")
+    return _apply(base, overrides)
+
+
+_NESTED = {"lidar": LidarConfig, "robot": RobotConfig}
+
+
+def _apply(config: ExplorationConfig, overrides: Mapping[str, Any]) -> ExplorationConfig:
+    known = {f.name for f in dataclasses.fields(ExplorationConfig)}
+    changes: dict[str, Any] = {}
+    for key, value in overrides.items():
+        if key not in known:
+            raise ConfigError(f"unknown ExplorationConfig field {key!r}; known fields: {sorted(known)}")
+        if key in _NESTED and isinstance(value, Mapping):
+            nested_type = _NESTED[key]
+            nested_known = {f.name for f in dataclasses.fields(nested_type)}
+            unknown = set(value) - nested_known
+            if unknown:
+                raise ConfigError(f"unknown {nested_type.__name__} field(s) {sorted(unknown)}; known fields: {sorted(nested_known)}")
+            value = dataclasses.replace(getattr(config, key), **value)
+        changes[key] = value
+    return dataclasses.replace(config, **changes)

@@ -1,0 +1,307 @@
+"""``SenseExpo-v0``: one robot with a 2D lidar exploring an unknown floor, with a map predictor.
+
+Data flows one way each time step T: the commanded goal -> navigator (A* on the inflated
+observed map, pymunk collisions on the ground truth) -> the robot moves at most
+``step_length_m`` -> lidar scan -> belief update -> predictor (when due) -> fused predicted
+map -> observation, reward, metrics. The env composes the simulator core
+(``sensors/``, ``robot/``, ``core/``) and knows its ground truth; nothing it hands a policy
+exposes that ground truth.
+
+Action: float32 (2,) in [-1, 1], a goal position; [-1, 1]^2 spans the map's extent,
+(-1, -1) = lower-left corner (see :func:`senseexpo_gym.core.planner_view.goal_from_action`).
+Sending the same goal again keeps the current path.
+
+Observation (a Dict of fixed shapes, images uint8 channel-first):
+    ``observed``  (3, S, S): the local window around the robot, channels free / uncertain /
+                  obstacle (0 or 255), S = ``window_cells``.
+    ``predicted`` (1, S, S): fused predicted occupancy of the same window, 0-255 = p(occupied).
+    ``overview``  (3, G, G): the whole map shrunk to fit G = ``overview_cells`` (aspect kept,
+                  padded as unknown): observed map (free 255, unknown 128, wall 0),
+                  predicted occupancy, and the robot's position.
+    ``pose``      (4,) float32: x, y in the action's normalisation, cos and sin of the heading.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import cv2
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from senseexpo_gym.core.belief import BeliefMap, CellWindow
+from senseexpo_gym.core.frontiers import FrontierTracker, reachable_frontier_exists
+from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
+from senseexpo_gym.core.planner_view import PlannerView, goal_from_action
+from senseexpo_gym.envs.config import ExplorationConfig, make_config
+from senseexpo_gym.envs.map_source import MapSource
+from senseexpo_gym.envs.rendering import render_episode
+from senseexpo_gym.errors import ActionError, SenseExpoError
+from senseexpo_gym.metrics import ExplorationMetrics
+from senseexpo_gym.predictors.registry import make_predictor
+from senseexpo_gym.robot.body import RobotBody
+from senseexpo_gym.robot.costmap import InflatedCostMap
+from senseexpo_gym.robot.navigator import Navigator
+from senseexpo_gym.sensors.lidar import Lidar
+
+ACTION_TOLERANCE = 1e-6
+_OVERVIEW_GREY = np.array([255, 128, 0], np.uint8)  # by code FREE / UNKNOWN / OCCUPIED
+
+
+class ExplorationEnv(gym.Env):
+    """The SenseExpo exploration environment (see the module docstring for spaces and units)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    @classmethod
+    def default_config(cls) -> ExplorationConfig:
+        """The documented defaults (see :class:`ExplorationConfig`)."""
+        return ExplorationConfig()
+
+    def __init__(
+        self,
+        config: ExplorationConfig | None = None,
+        preset: str = "default",
+        render_mode: str | None = None,
+        **overrides: Any,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise SenseExpoError(f"render_mode {render_mode!r} is not supported; use one of {self.metadata['render_modes']} or None")
+        self.config = make_config(config if config is not None else preset, **overrides)
+        self.render_mode = render_mode
+        self.predictor = make_predictor(self.config.predictor)
+        self._maps = MapSource(self.config)
+        s, g = self.config.window_cells, self.config.overview_cells
+        self.observation_space = spaces.Dict(
+            {
+                "observed": spaces.Box(0, 255, (3, s, s), np.uint8),
+                "predicted": spaces.Box(0, 255, (1, s, s), np.uint8),
+                "overview": spaces.Box(0, 255, (3, g, g), np.uint8),
+                "pose": spaces.Box(-1.0, 1.0, (4,), np.float32),
+            }
+        )
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self._window_buffer = np.zeros((1, 3, s, s), np.float32)
+        self._predicted_buffer = np.zeros((s, s), np.float32)
+        self._simulators: dict[str, tuple[Lidar, RobotBody]] = {}
+        self.grid: OccupancyGrid | None = None
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        """Start an episode: pick the map and start pose, take the first scan and prediction.
+
+        ``options`` may hold ``start_pose`` (x_m, y_m, heading_rad) or ``start_index`` (which
+        published start pose to use).
+        """
+        super().reset(seed=seed)
+        options = options or {}
+        key, grid = self._maps.pick(self.np_random, seed)
+        self.grid = grid
+        if key not in self._simulators:
+            self._simulators[key] = (Lidar(self.config.lidar, grid), RobotBody(grid, self.config.robot))
+        self._lidar, self._body = self._simulators[key]
+        start = self._start_pose(grid, options)
+        self._body.reset(start)
+
+        self._belief = BeliefMap.for_grid(grid)
+        self._costmap = InflatedCostMap(grid.shape, grid.resolution_m, self.config.robot.radius_m, self.config.unknown_cost)
+        self._navigator = Navigator(self._body, self._costmap, self.config.robot, goal_tolerance_m=self.config.goal_tolerance_m)
+        self._frontiers = FrontierTracker(grid.shape)
+        self._metrics = ExplorationMetrics(grid)
+        self._metrics.reset(self._belief.observed, self._belief.predicted)
+        self._costmap.full_update(self._belief.observed)
+        self._frontiers.reset(self._belief.observed)
+
+        self._step_count = 0
+        self._path_length_m = 0.0
+        self._collisions = 0
+        self._goal_xy_m: tuple[float, float] | None = None
+        self._last_nav = None
+        new_coverage_cells = self._sense()
+        self._predict()
+        return self._observation(), self._info(new_coverage_cells, exploration_complete=False)
+
+    def step(self, action: np.ndarray):
+        """One time step T: move toward the commanded goal, scan, update the belief, predict when due."""
+        if self.grid is None:
+            raise SenseExpoError("call reset() before step()")
+        goal = self._goal_from_action(action)
+        if goal != self._goal_xy_m:
+            self._goal_xy_m = goal
+            self._navigator.set_goal(goal)
+        nav = self._navigator.step()
+        self._last_nav = nav
+        self._path_length_m += nav.distance_m
+        self._collisions += int(nav.collided)
+        self._step_count += 1
+
+        new_coverage_cells = self._sense()
+        if self._step_count % self.config.predict_every_steps == 0:
+            self._predict()
+
+        reward = new_coverage_cells * self.grid.resolution_m**2 * self.config.reward_per_m2 - self.config.step_cost
+        complete = self._exploration_complete(nav.goal_unreachable)
+        coverage = self._metrics.snapshot().coverage
+        terminated = complete or coverage >= self.config.coverage_target
+        truncated = (not terminated) and self._step_count >= self.config.max_steps
+        info = self._info(new_coverage_cells, exploration_complete=complete)
+        return self._observation(), float(reward), bool(terminated), bool(truncated), info
+
+    # ------------------------------------------------------------------ the pipeline
+    def _sense(self) -> int:
+        """Scan from the current pose and fold it into the belief, cost map, frontiers and metrics."""
+        _, update = self._lidar.scan_into(self._belief, self._body.pose, self.np_random)
+        window = update.window
+        if not window.is_empty:
+            observed = self._belief.observed
+            self._costmap.update(observed, tuple(window))
+            self._navigator.notify_belief_changed(tuple(window))
+            self._frontiers.update(observed, tuple(window))
+            self._metrics.update_observed(tuple(window), observed, self._belief.predicted)
+        return update.newly_observed_coverage_cells
+
+    def _predict(self) -> None:
+        """Run the predictor on the window around the robot and fuse it into the global predicted map."""
+        centre = self._robot_cell()
+        self._belief.local_window_into(centre, self._window_buffer[0])
+        probabilities = self.predictor(self._window_buffer)
+        window = self._belief.fuse_prediction(centre, probabilities[0])
+        if not window.is_empty:
+            self._metrics.update_window(tuple(window), self._belief.observed, self._belief.predicted)
+
+    def _exploration_complete(self, goal_unreachable: bool) -> bool:
+        """No frontier on the observed map, or (checked every few steps) none the robot can reach."""
+        if self._frontiers.count == 0:
+            return True
+        due = self._step_count % self.config.frontier_check_every_steps == 0
+        if due or goal_unreachable:
+            return not reachable_frontier_exists(self._belief.observed, self._costmap.weights, self._robot_cell())
+        return False
+
+    # ------------------------------------------------------------------ helpers
+    def _start_pose(self, grid: OccupancyGrid, options: dict[str, Any]) -> Pose:
+        from senseexpo_gym.loaders.starts import random_free_pose
+
+        if "start_pose" in options:
+            return grid.validate_pose(options["start_pose"], clearance_m=self.config.robot.radius_m)
+        if self.config.start_mode == "published" and grid.start_poses:
+            index = options.get("start_index")
+            if index is None:
+                index = int(self.np_random.integers(len(grid.start_poses)))
+            if not 0 <= int(index) < len(grid.start_poses):
+                raise SenseExpoError(f"options['start_index'] = {index!r}: map {grid.name!r} has {len(grid.start_poses)} start poses")
+            return grid.validate_pose(grid.start_poses[int(index)])
+        return random_free_pose(grid, self.np_random, clearance_m=self.config.start_clearance_m)
+
+    def _goal_from_action(self, action: Any) -> tuple[float, float]:
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ActionError(f"action must be a numeric array of shape (2,), got {action!r}") from exc
+        if a.shape != (2,):
+            raise ActionError(f"action must have shape (2,), got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ActionError(f"action must be finite, got {a.tolist()}")
+        if np.any(np.abs(a) > 1.0 + ACTION_TOLERANCE):
+            raise ActionError(f"action must lie in [-1, 1] (the map's extent), got {a.tolist()}")
+        a = np.clip(a, -1.0, 1.0)
+        return goal_from_action(a, self.grid.shape, self.grid.resolution_m, self.grid.origin_m)
+
+    def _robot_cell(self) -> tuple[int, int]:
+        pose = self._body.pose
+        return self.grid.cell_of(pose.x_m, pose.y_m)
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        centre = self._robot_cell()
+        window = self._window_buffer[0]
+        self._belief.local_window_into(centre, window)
+        predicted = self._belief.predicted_window(centre, self.config.window_cells, out=self._predicted_buffer)
+        pose = self._body.pose
+        h, w = self.grid.shape
+        res = self.grid.resolution_m
+        x_norm = 2.0 * (pose.x_m - self.grid.origin_m[0]) / (w * res) - 1.0
+        y_norm = 2.0 * (pose.y_m - self.grid.origin_m[1]) / (h * res) - 1.0
+        return {
+            "observed": (window * 255).astype(np.uint8),
+            "predicted": (predicted * 255 + 0.5).astype(np.uint8)[None],
+            "overview": self._overview(),
+            "pose": np.clip(np.array([x_norm, y_norm, math.cos(pose.heading_rad), math.sin(pose.heading_rad)], np.float32), -1, 1),
+        }
+
+    def _overview(self) -> np.ndarray:
+        """The whole observed + predicted map shrunk into a fixed (3, G, G) image, aspect kept."""
+        g = self.config.overview_cells
+        h, w = self.grid.shape
+        scale = g / max(h, w)
+        out_w, out_h = max(1, int(w * scale)), max(1, int(h * scale))
+        grey = _OVERVIEW_GREY[self._belief.observed]
+        pred = (self._belief.predicted * 255).astype(np.uint8)
+        interpolation = cv2.INTER_AREA if scale < 1 else cv2.INTER_NEAREST
+        image = np.zeros((3, g, g), np.uint8)
+        image[0] = 128
+        image[1] = 128
+        image[0, :out_h, :out_w] = cv2.resize(grey, (out_w, out_h), interpolation=interpolation)
+        image[1, :out_h, :out_w] = cv2.resize(pred, (out_w, out_h), interpolation=interpolation)
+        r, c = self._robot_cell()
+        cv2.circle(image[2], (int(c * scale), int(r * scale)), max(1, g // 64), 255, -1)
+        return image
+
+    def planner_view(self) -> PlannerView:
+        """The read-only belief state planners may use (no ground truth, no copies)."""
+        return PlannerView(
+            observed=self._belief.observed,
+            predicted=self._belief.predicted,
+            cost_weights=self._costmap.weights_view,
+            pose=self._body.pose,
+            resolution_m=self.grid.resolution_m,
+            origin_m=self.grid.origin_m,
+            sensor_range_m=self.config.lidar.max_range_m,
+            robot_radius_m=self.config.robot.radius_m,
+            step=self._step_count,
+        )
+
+    def _info(self, new_coverage_cells: int, exploration_complete: bool) -> dict[str, Any]:
+        metrics = self._metrics.snapshot()
+        nav = self._last_nav
+        return {
+            "step": self._step_count,
+            "map_name": self.grid.name,
+            "path_length_m": self._path_length_m,
+            "coverage": metrics.coverage,
+            "predicted_coverage": metrics.predicted_coverage,
+            "prediction_accuracy": metrics.prediction_accuracy,
+            "occupied_iou": metrics.occupied_iou,
+            "new_area_m2": new_coverage_cells * self.grid.resolution_m**2,
+            "collisions": self._collisions,
+            "blocked": bool(nav.blocked) if nav else False,
+            "goal_reached": bool(nav.goal_reached) if nav else False,
+            "goal_unreachable": bool(nav.goal_unreachable) if nav else False,
+            "replanned": bool(nav.replanned) if nav else False,
+            "exploration_complete": exploration_complete,
+            "planner_view": self.planner_view(),
+        }
+
+    # ------------------------------------------------------------------ rendering
+    def render(self) -> np.ndarray | None:
+        """RGB picture (``render_mode="rgb_array"``): ground truth faint, observed, predicted, robot, path, goal."""
+        if self.render_mode is None or self.grid is None:
+            return None
+        pose = self._body.pose
+        path_rc = None
+        nav = self._last_nav
+        if nav is not None and len(nav.path_xy_m):
+            rows, cols = self.grid.world_to_cell(nav.path_xy_m[:, 0], nav.path_xy_m[:, 1])
+            path_rc = np.stack([rows, cols], axis=1)
+        goal_rc = self.grid.world_to_cell(*self._goal_xy_m) if self._goal_xy_m is not None else None
+        return render_episode(
+            self.grid.cells,
+            self._belief.observed,
+            self._belief.predicted,
+            self.grid.world_to_cell(pose.x_m, pose.y_m),
+            pose.heading_rad,
+            self.config.robot.radius_m / self.grid.resolution_m,
+            path_rc,
+            goal_rc,
+        )

@@ -1,0 +1,76 @@
+"""``senseexpo-bench``: run the exploration benchmark from the command line, write episodes, tables and figures.
+
+Examples::
+
+    senseexpo-bench --quick                                   # embedded procedural maps, about a minute
+    senseexpo-bench --maps kth mrpb --workers 2 --out runs/paper
+    senseexpo-bench --maps procedural:house:5 --policies nearest_frontier senseexpo_frontier --seeds 0 1 2
+
+Re-running with the same ``--out`` resumes: finished episodes are loaded, not recomputed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from senseexpo_gym.errors import SenseExpoError
+from senseexpo_gym.evaluation.plots import plot_all
+from senseexpo_gym.evaluation.runner import EvaluationConfig, evaluate, procedural_maps
+from senseexpo_gym.policies import POLICY_NAMES
+
+#: ``--quick``: three small procedural floors, every policy, one seed, 300 steps.
+QUICK_MAPS = 3
+QUICK_PRESET = "flat"
+QUICK_MAX_STEPS = 300
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="senseexpo-bench", description="Run the SenseExpo exploration benchmark.")
+    parser.add_argument("--maps", nargs="+", help="map specs: 'procedural[:PRESET[:COUNT]]', a collection (kth, mrpb, houseexpo, ...) or map paths; none = --quick")
+    parser.add_argument("--policies", nargs="+", default=list(POLICY_NAMES), choices=POLICY_NAMES, help="policies to compare (default: all)")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0], help="episode seeds (env and policy)")
+    parser.add_argument("--starts", nargs="+", type=int, help="published start indices (default: every published start of each map)")
+    parser.add_argument("--max-steps", type=int, default=1000, help="time steps before an episode is truncated")
+    parser.add_argument("--workers", type=int, default=1, help="parallel worker processes")
+    parser.add_argument("--predictor", default=None, help="predictor name or checkpoint for the env (default: the env's)")
+    parser.add_argument("--env-id", default="SenseExpo-v0", help="registered env id")
+    parser.add_argument("--out", default="senseexpo-bench-results", help="output folder (episodes/, CSV and markdown tables, figures)")
+    parser.add_argument("--reference", default=None, help="policy the time ratios are relative to (default nearest_frontier)")
+    parser.add_argument("--quick", action="store_true", help=f"{QUICK_MAPS} embedded procedural '{QUICK_PRESET}' floors, {QUICK_MAX_STEPS} steps (the default without --maps)")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``senseexpo-bench``; returns the process exit status."""
+    args = build_parser().parse_args(argv)
+    quick = args.quick or not args.maps
+    maps = procedural_maps(QUICK_MAPS, QUICK_PRESET) if quick else args.maps
+    max_steps = QUICK_MAX_STEPS if quick and args.max_steps == 1000 else args.max_steps
+    env_overrides = {"predictor": args.predictor} if args.predictor else {}
+    out = Path(args.out)
+    try:
+        config = EvaluationConfig(env_id=args.env_id, env_overrides=env_overrides, max_steps=max_steps, workers=args.workers,
+                                  out_dir=str(out), progress=not args.no_progress)
+        result = evaluate(args.policies, maps, args.starts if args.starts else "published", args.seeds, config)
+    except SenseExpoError as exc:
+        print(f"senseexpo-bench: {exc}", file=sys.stderr)
+        return 2
+    traces, summaries = result.write_csv(out)
+    _, table = result.write_ratio_table(out, args.reference)
+    figures = plot_all(result, out)
+    errors = [e for e in result.episodes if e.termination == "error"]
+    print(table.read_text())
+    print(f"{len(result.episodes)} episodes ({len(errors)} with errors) -> {summaries}, {traces}, {table}")
+    for figure in figures:
+        print(f"figure: {figure}")
+    for e in errors:
+        print(f"error in {e.key.episode_id}: {e.error}", file=sys.stderr)
+    return 1 if errors else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,69 @@
+"""Figures of an evaluation (matplotlib, Agg backend): coverage and prediction accuracy against T per policy.
+
+One figure per dataset, two panels (coverage, prediction accuracy). Each policy's line is the
+mean over its episodes (maps x starts x seeds) and the band spans the 25th-75th percentiles.
+An episode that ended before the longest one keeps its last value (exploration finished:
+nothing more gets covered), the same convention as the summary's coverage AUC.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from senseexpo_gym.evaluation.results import EvaluationResult
+
+PANELS = (("coverage", "observed coverage"), ("prediction_accuracy", "prediction accuracy"))
+
+
+def held_curves(result: EvaluationResult, dataset: str, policy: str, column: str) -> np.ndarray:
+    """(episodes, T_max + 1) values of ``column`` per time step, each held at its last value after the episode ended."""
+    episodes = [e for e in result.episodes if e.key.dataset == dataset and e.key.policy == policy and e.trace["T"]]
+    if not episodes:
+        return np.zeros((0, 0))
+    horizon = max(max(e.max_steps, e.trace["T"][-1]) for e in episodes)
+    out = np.empty((len(episodes), horizon + 1))
+    for i, e in enumerate(episodes):
+        steps = np.asarray(e.trace["T"], dtype=int)
+        values = np.asarray(e.trace[column], dtype=float)
+        # value at T = the last recorded value at or before T
+        idx = np.searchsorted(steps, np.arange(horizon + 1), side="right") - 1
+        out[i] = values[np.clip(idx, 0, None)]
+    return out
+
+
+def plot_dataset(result: EvaluationResult, dataset: str, path: str | os.PathLike) -> Path:
+    """Write the coverage / accuracy figure of one dataset to ``path`` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(PANELS), figsize=(6 * len(PANELS), 4.2), constrained_layout=True)
+    for ax, (column, label) in zip(np.atleast_1d(axes), PANELS):
+        for policy in result.policies():
+            curves = held_curves(result, dataset, policy, column)
+            if curves.size == 0:
+                continue
+            t = np.arange(curves.shape[1])
+            line, = ax.plot(t, curves.mean(axis=0), label=f"{policy} (n={curves.shape[0]})")
+            lo, hi = np.percentile(curves, [25, 75], axis=0)
+            ax.fill_between(t, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
+        ax.set_xlabel("time step T")
+        ax.set_ylabel(label)
+        ax.set_ylim(0.0, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="lower right", fontsize=8)
+    fig.suptitle(f"{dataset}: mean over maps, starts and seeds (band: 25-75 %)")
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def plot_all(result: EvaluationResult, out_dir: str | os.PathLike) -> list[Path]:
+    """One figure per dataset: ``<out_dir>/curves_<dataset>.png``."""
+    return [plot_dataset(result, dataset, Path(out_dir) / f"curves_{dataset}.png") for dataset in result.datasets()]

@@ -1,0 +1,296 @@
+"""The common evaluation loop: every (policy, map, start, seed) episode, in parallel workers, resumable.
+
+:func:`evaluate` builds one job per episode and runs the ones not already finished. Each
+worker process keeps one env per map, runs the episode (``policy.act`` -> ``env.step`` until
+the env terminates or truncates, or the policy reports exploration complete), and writes the
+finished episode at once, atomically (:func:`~senseexpo_gym.evaluation.results.save_episode`),
+so an interrupted run loses at most the episodes in flight; a restarted run loads every
+finished episode whose fingerprint matches and never recomputes it. A policy or env that
+raises ends only its own episode, recorded with termination ``"error"`` and the message.
+
+Starts: ``"published"`` (default) runs every published start pose of each map (one env-default
+start for maps without); a list of ints picks published start indices; ``None`` lets the env
+choose (a published pose drawn from the seed, or a random free pose).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import json
+import multiprocessing
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import gymnasium as gym
+import numpy as np
+
+from senseexpo_gym.errors import ConfigError
+from senseexpo_gym.evaluation.results import (
+    TRACE_COLUMNS, EpisodeKey, EpisodeRecord, EvaluationResult, episode_path, fingerprint_of, load_episode, save_episode,
+)
+from senseexpo_gym.policies import POLICY_NAMES, ExplorationPolicy, make_policy
+
+
+@dataclass(frozen=True)
+class MapSpec:
+    """A map to evaluate on: a short name, the dataset it belongs to, and the env overrides that select it."""
+
+    name: str
+    dataset: str
+    env_overrides: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """A policy by registered name with config overrides, or built by ``factory(env)`` (top-level function for workers > 1)."""
+
+    name: str
+    overrides: dict[str, Any] = field(default_factory=dict)
+    factory: Callable[[gym.Env], ExplorationPolicy] | None = None
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    """How to run an evaluation.
+
+    Attributes:
+        env_id: registered Gymnasium id every episode runs in.
+        env_overrides: ``ExplorationConfig`` overrides for every episode (predictor, lidar, ...).
+        max_steps: time steps before an episode is truncated (``termination = "max_steps"``).
+        workers: parallel worker processes (1 = run in this process).
+        out_dir: folder for the episode files and tables; None = keep results in memory only (no resume).
+        progress: show a tqdm progress bar.
+    """
+
+    env_id: str = "SenseExpo-v0"
+    env_overrides: dict[str, Any] = field(default_factory=dict)
+    max_steps: int = 1000
+    workers: int = 1
+    out_dir: str | None = None
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
+            raise ConfigError(f"EvaluationConfig.max_steps = {self.max_steps!r}: must be an integer >= 1")
+        if not (isinstance(self.workers, int) and self.workers >= 1):
+            raise ConfigError(f"EvaluationConfig.workers = {self.workers!r}: must be an integer >= 1")
+        if "max_steps" in self.env_overrides:
+            raise ConfigError("EvaluationConfig.env_overrides: set max_steps on EvaluationConfig, not in env_overrides")
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    """Everything a worker needs to run one episode (picklable)."""
+
+    key: EpisodeKey
+    env_id: str
+    env_kwargs: dict[str, Any]
+    policy: PolicySpec
+    max_steps: int
+    fingerprint: str
+    out_dir: str | None
+
+
+# ---------------------------------------------------------------------- map specs
+def procedural_maps(count: int, preset: str = "office", first_seed: int = 0) -> list[MapSpec]:
+    """``count`` embedded procedural floor plans (generator seeds ``first_seed`` ...)."""
+    return [MapSpec(f"{preset}-{s}", "procedural", {"map_source": "procedural", "floorplan_preset": preset, "map_pick": "fixed", "map_index": s})
+            for s in range(first_seed, first_seed + count)]
+
+
+def collection_maps(name: str, root: str | None = None) -> list[MapSpec]:
+    """Every map of a named real-map collection (``kth``, ``mrpb``, ...) as one file map each."""
+    from senseexpo_gym.loaders import list_collection
+
+    specs = []
+    for path in list_collection(name, root):
+        label = path.name if path.is_dir() else (path.parent.name if path.stem == "map" else path.stem)
+        specs.append(MapSpec(label, name, {"map_source": "file", "map_path": str(path)}))
+    return specs
+
+
+def parse_map_spec(text: str) -> list[MapSpec]:
+    """``procedural[:PRESET[:COUNT]]``, a collection name, or a map file / folder path."""
+    from senseexpo_gym.loaders.collections import COLLECTIONS
+
+    if text.startswith("procedural"):
+        parts = text.split(":")
+        preset = parts[1] if len(parts) > 1 and parts[1] else "office"
+        try:
+            count = int(parts[2]) if len(parts) > 2 else 3
+        except ValueError as exc:
+            raise ConfigError(f"map spec {text!r}: the count after the preset must be an integer") from exc
+        return procedural_maps(count, preset)
+    if text in COLLECTIONS:
+        return collection_maps(text)
+    path = Path(text)
+    if not path.exists():
+        raise ConfigError(f"map spec {text!r} is neither 'procedural[:preset[:count]]', a collection ({', '.join(COLLECTIONS)}) nor an existing path")
+    label = path.name if path.is_dir() else (path.parent.name if path.stem == "map" else path.stem)
+    return [MapSpec(label, "files", {"map_source": "file", "map_path": str(path)})]
+
+
+def published_start_count(env_id: str, env_kwargs: dict[str, Any]) -> int:
+    """How many published start poses the map selected by ``env_kwargs`` has (loads it the way the env does)."""
+    from senseexpo_gym.envs.config import make_config
+    from senseexpo_gym.envs.map_source import MapSource
+
+    kwargs = {**gym.spec(env_id).kwargs, **env_kwargs}
+    preset = kwargs.pop("preset", "default")
+    config = make_config(preset, **{k: v for k, v in kwargs.items() if k != "render_mode"})
+    _, grid = MapSource(dataclasses.replace(config, map_pick="fixed")).pick(np.random.default_rng(0), None)
+    return len(grid.start_poses)
+
+
+# ---------------------------------------------------------------------- evaluate
+def evaluate(
+    policies: Sequence[str | PolicySpec],
+    maps: Sequence[MapSpec | str],
+    starts: Sequence[int | None] | str = "published",
+    seeds: Sequence[int] = (0,),
+    config: EvaluationConfig | None = None,
+) -> EvaluationResult:
+    """Run every (policy, map, start, seed) episode not already finished under ``config.out_dir``; see the module docstring."""
+    import senseexpo_gym  # noqa: F401  (registers the env ids)
+
+    config = config or EvaluationConfig()
+    policy_specs = [p if isinstance(p, PolicySpec) else PolicySpec(str(p)) for p in policies]
+    for spec in policy_specs:
+        if spec.factory is None and spec.name not in POLICY_NAMES:
+            raise ConfigError(f"unknown policy {spec.name!r}; known policies: {list(POLICY_NAMES)}")
+    map_specs = [m for spec in maps for m in ([spec] if isinstance(spec, MapSpec) else parse_map_spec(spec))]
+    if not policy_specs or not map_specs or not seeds:
+        raise ConfigError("evaluate needs at least one policy, one map and one seed")
+    jobs = _jobs(policy_specs, map_specs, starts, [int(s) for s in seeds], config)
+
+    finished: dict[str, EpisodeRecord] = {}
+    todo = []
+    for job in jobs:
+        record = load_episode(episode_path(Path(config.out_dir), job.key)) if config.out_dir else None
+        if record is not None and record.fingerprint == job.fingerprint:
+            finished[job.key.episode_id] = record
+        else:
+            todo.append(job)
+    for record in _run_jobs(todo, config, already_done=len(finished)):
+        finished[record.key.episode_id] = record
+    result = EvaluationResult([finished[j.key.episode_id] for j in jobs])
+    if config.out_dir:
+        _write_manifest(Path(config.out_dir), config, jobs)
+    return result
+
+
+def _jobs(policies: list[PolicySpec], maps: list[MapSpec], starts: Sequence[int | None] | str, seeds: list[int], config: EvaluationConfig) -> list[EpisodeJob]:
+    jobs = []
+    for map_spec in maps:
+        env_kwargs = {**config.env_overrides, **map_spec.env_overrides, "max_steps": config.max_steps}
+        if isinstance(starts, str):
+            if starts != "published":
+                raise ConfigError(f"starts must be 'published' or a list of start indices / None, got {starts!r}")
+            count = published_start_count(config.env_id, env_kwargs)
+            map_starts: list[int | None] = list(range(count)) if count else [None]
+        else:
+            map_starts = list(starts)
+        for policy in policies:
+            for start in map_starts:
+                for seed in seeds:
+                    key = EpisodeKey(policy.name, map_spec.name, map_spec.dataset, start, seed)
+                    spec = {"env_id": config.env_id, "env_kwargs": env_kwargs, "policy": policy.name, "overrides": policy.overrides,
+                            "factory": getattr(policy.factory, "__qualname__", None), "start": start, "seed": seed}
+                    jobs.append(EpisodeJob(key, config.env_id, env_kwargs, policy, config.max_steps, fingerprint_of(spec), config.out_dir))
+    return jobs
+
+
+def _run_jobs(jobs: list[EpisodeJob], config: EvaluationConfig, already_done: int):
+    from tqdm import tqdm
+
+    total = len(jobs) + already_done
+    with tqdm(total=total, initial=already_done, disable=not config.progress, desc="episodes", unit="ep") as bar:
+        if config.workers == 1 or len(jobs) <= 1:
+            for job in jobs:
+                yield run_episode(job)
+                bar.update(1)
+            return
+        context = multiprocessing.get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(max_workers=min(config.workers, len(jobs)), mp_context=context) as pool:
+            futures = [pool.submit(run_episode, job) for job in jobs]
+            for future in concurrent.futures.as_completed(futures):
+                yield future.result()
+                bar.update(1)
+
+
+def _write_manifest(out_dir: Path, config: EvaluationConfig, jobs: list[EpisodeJob]) -> None:
+    from senseexpo_gym.evaluation.results import SCHEMA_VERSION, write_json_atomic
+
+    write_json_atomic(out_dir / "run.json", {
+        "schema_version": SCHEMA_VERSION,
+        "config": json.loads(json.dumps(dataclasses.asdict(config), default=str)),
+        "episodes": [j.key.episode_id for j in jobs],
+    })
+
+
+# ---------------------------------------------------------------------- one episode (runs in a worker)
+_ENV_CACHE: dict[str, gym.Env] = {}
+
+
+def _env_for(job: EpisodeJob) -> gym.Env:
+    """One env per (env id, kwargs) per process: maps and simulators are built once, reused by every episode on them."""
+    import senseexpo_gym  # noqa: F401  (registers the env ids in spawned workers)
+
+    cache_key = json.dumps([job.env_id, job.env_kwargs], sort_keys=True, default=str)
+    if cache_key not in _ENV_CACHE:
+        _ENV_CACHE[cache_key] = gym.make(job.env_id, **job.env_kwargs)
+    return _ENV_CACHE[cache_key]
+
+
+def run_episode(job: EpisodeJob) -> EpisodeRecord:
+    """Run one episode and return (and, with an out_dir, store) its record; exceptions become ``termination="error"``."""
+    trace: dict[str, list] = {c: [] for c in TRACE_COLUMNS}
+    termination, error = "error", None
+    try:
+        t0 = time.perf_counter()
+        env = _env_for(job)
+        options = {"start_index": job.key.start} if job.key.start is not None else None
+        observation, info = env.reset(seed=job.key.seed, options=options)
+        policy = _make_policy(job.policy, env)
+        policy.reset(job.key.seed)
+        _record(trace, info, time.perf_counter() - t0)
+        while True:
+            t0 = time.perf_counter()
+            action = policy.act(observation, info)
+            if policy.done:
+                termination = "policy_done"
+                break
+            observation, _, terminated, truncated, info = env.step(action)
+            _record(trace, info, time.perf_counter() - t0)
+            if terminated:
+                termination = "exploration_complete" if info.get("exploration_complete") else "coverage_target"
+                break
+            if truncated or info["step"] >= job.max_steps:
+                termination = "max_steps"
+                break
+    except Exception as exc:  # noqa: BLE001 - any failure ends this episode only, and is recorded
+        termination, error = "error", f"{type(exc).__name__}: {exc}"
+    record = EpisodeRecord(job.key, job.fingerprint, termination, job.max_steps, trace, error)
+    if job.out_dir:
+        save_episode(Path(job.out_dir), record)
+    return record
+
+
+def _make_policy(spec: PolicySpec, env: gym.Env) -> ExplorationPolicy:
+    if spec.factory is not None:
+        return spec.factory(env)
+    overrides = dict(spec.overrides)
+    base = env.unwrapped
+    if spec.name == "mapex":
+        overrides.setdefault("window_cells", base.config.window_cells)
+    return make_policy(spec.name, predictor=base.predictor, **overrides)
+
+
+def _record(trace: dict[str, list], info: dict[str, Any], wall_s: float) -> None:
+    trace["T"].append(int(info["step"]))
+    for name in ("coverage", "predicted_coverage", "prediction_accuracy", "occupied_iou", "path_length_m"):
+        trace[name].append(float(info[name]))
+    trace["step_wall_s"].append(float(wall_s))

@@ -1,0 +1,47 @@
+"""Exploration policies: nearest frontier, SenseExpo's Algorithm 1, MapEx-style information gain, random frontier.
+
+Each reads only ``info["planner_view"]`` and answers with a goal action; see
+:class:`~senseexpo_gym.policies.base.ExplorationPolicy`. :func:`make_policy` builds one by name.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+from senseexpo_gym.errors import ConfigError
+from senseexpo_gym.policies.base import ExplorationPolicy, FrontierGoal, FrontierRegionConfig, PolicyConfig
+from senseexpo_gym.policies.mapex import MapExConfig, MapExPolicy
+from senseexpo_gym.policies.nearest_frontier import NearestFrontierConfig, NearestFrontierPolicy
+from senseexpo_gym.policies.random_frontier import RandomFrontierConfig, RandomFrontierPolicy
+from senseexpo_gym.policies.senseexpo_frontier import SenseExpoFrontierConfig, SenseExpoFrontierPolicy
+from senseexpo_gym.predictors.base import Predictor
+
+_FACTORIES: dict[str, tuple[type, Callable[..., ExplorationPolicy]]] = {
+    NearestFrontierPolicy.name: (NearestFrontierConfig, lambda predictor, cfg: NearestFrontierPolicy(cfg)),
+    SenseExpoFrontierPolicy.name: (SenseExpoFrontierConfig, lambda predictor, cfg: SenseExpoFrontierPolicy(cfg)),
+    MapExPolicy.name: (MapExConfig, lambda predictor, cfg: MapExPolicy(predictor, cfg)),
+    RandomFrontierPolicy.name: (RandomFrontierConfig, lambda predictor, cfg: RandomFrontierPolicy(cfg)),
+}
+
+POLICY_NAMES = tuple(_FACTORIES)
+
+
+def make_policy(name: str, predictor: Predictor | list[Predictor] | None = None, **config: Any) -> ExplorationPolicy:
+    """Build a policy by name with config overrides; MapEx needs ``predictor`` (one predictor or an ensemble list)."""
+    if name not in _FACTORIES:
+        raise ConfigError(f"unknown policy {name!r}; known policies: {list(POLICY_NAMES)}")
+    config_type, factory = _FACTORIES[name]
+    try:
+        cfg = config_type(**config)
+    except TypeError as exc:
+        raise ConfigError(f"bad config for policy {name!r}: {exc}") from exc
+    if name == MapExPolicy.name and predictor is None:
+        raise ConfigError("policy 'mapex' needs a predictor (or a list of them) for its global prediction")
+    return factory(predictor, cfg)
+
+
+__all__ = [
+    "ExplorationPolicy", "FrontierGoal", "PolicyConfig", "FrontierRegionConfig", "POLICY_NAMES", "make_policy",
+    "NearestFrontierPolicy", "NearestFrontierConfig", "SenseExpoFrontierPolicy", "SenseExpoFrontierConfig",
+    "MapExPolicy", "MapExConfig", "RandomFrontierPolicy", "RandomFrontierConfig",
+]

@@ -1,0 +1,60 @@
+"""Predictors by name: built-ins, third-party entry points, checkpoint paths, or instances.
+
+Third-party packages register a predictor factory (a callable returning a
+:class:`~senseexpo_gym.predictors.base.Predictor`) under the entry-point group
+``senseexpo_gym.predictors``, e.g. in their ``pyproject.toml``::
+
+    [project.entry-points."senseexpo_gym.predictors"]
+    my-model = "my_package.predictor:make_my_predictor"
+"""
+
+from __future__ import annotations
+
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import Callable
+
+from senseexpo_gym.errors import ConfigError
+from senseexpo_gym.predictors.base import Predictor
+from senseexpo_gym.predictors.heuristic import SmoothingPredictor, UniformPredictor
+
+ENTRY_POINT_GROUP = "senseexpo_gym.predictors"
+CHECKPOINT_SUFFIXES = (".pt", ".pth", ".ckpt")
+
+_BUILTIN: dict[str, Callable[[], Predictor]] = {
+    "none": UniformPredictor,
+    "smoothing": SmoothingPredictor,
+}
+
+
+def register_predictor(name: str, factory: Callable[[], Predictor]) -> None:
+    """Make ``make_predictor(name)`` build a predictor with ``factory()``."""
+    if not name or not isinstance(name, str):
+        raise ConfigError(f"predictor name must be a non-empty string, got {name!r}")
+    _BUILTIN[name] = factory
+
+
+def registered_predictors() -> list[str]:
+    """Names accepted by :func:`make_predictor` (built-in and entry points)."""
+    return sorted(set(_BUILTIN) | {ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)})
+
+
+def make_predictor(spec: str | Path | Predictor) -> Predictor:
+    """Resolve a predictor spec: an instance (returned as is), a registered name, or a checkpoint path."""
+    if isinstance(spec, Predictor):
+        return spec
+    if isinstance(spec, Path) or (isinstance(spec, str) and spec.endswith(CHECKPOINT_SUFFIXES)):
+        from senseexpo_gym.predictors.torch_predictor import TorchPredictor
+
+        return TorchPredictor.from_checkpoint(spec)
+    if isinstance(spec, str):
+        if spec in _BUILTIN:
+            return _BUILTIN[spec]()
+        for ep in entry_points(group=ENTRY_POINT_GROUP):
+            if ep.name == spec:
+                predictor = ep.load()()
+                if not isinstance(predictor, Predictor):
+                    raise ConfigError(f"entry point {spec!r} ({ep.value}) returned {type(predictor).__name__}, not a Predictor")
+                return predictor
+        raise ConfigError(f"unknown predictor {spec!r}; registered: {registered_predictors()} (or pass a checkpoint path / Predictor instance)")
+    raise ConfigError(f"predictor must be a name, a checkpoint path or a Predictor instance, got {type(spec).__name__}")

@@ -1,0 +1,192 @@
+"""Running the torch networks as :class:`~senseexpo_gym.predictors.base.Predictor`: eager, or exported to ONNX.
+
+* :class:`TorchPredictor` wraps an :class:`~senseexpo_gym.predictors.nets.OccupancyNet`
+  (eval mode, ``torch.inference_mode``, optional channels-last, batched).
+* :func:`export_onnx` writes the network's *probabilities* graph to an ONNX file (optional
+  packages ``onnx`` + ``onnxscript``), and :class:`OnnxRuntimePredictor` runs such a file
+  with ONNX Runtime (optional package ``onnxruntime``), the fastest CPU path measured by
+  ``benchmarks/bench_predictor_latency.py``.
+
+Threads: nothing here changes torch's global thread count unless asked (``num_threads``),
+because ``torch.set_num_threads`` is process-wide; torch's default (one thread per physical
+core) is kept otherwise.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import io
+import logging
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from senseexpo_gym.errors import ConfigError, MapNotFoundError, PredictorError
+from senseexpo_gym.predictors.base import Predictor
+from senseexpo_gym.predictors.checkpoint import load_checkpoint
+from senseexpo_gym.predictors.nets import OccupancyNet
+
+
+def as_window_batch(windows: object, channels: int, name: str) -> np.ndarray:
+    """``windows`` as a C-contiguous float32 (N, channels, H, W) array, or a :class:`PredictorError` saying why not."""
+    if not isinstance(windows, np.ndarray):
+        raise PredictorError(f"predictor {name!r}: windows must be a numpy array, got {type(windows).__name__}")
+    if windows.ndim != 4 or windows.shape[1] != channels or 0 in windows.shape:
+        raise PredictorError(f"predictor {name!r}: windows must have shape (N, {channels}, S, S) with N, S > 0, got {windows.shape}")
+    if not (np.issubdtype(windows.dtype, np.floating) or windows.dtype == np.bool_ or np.issubdtype(windows.dtype, np.integer)):
+        raise PredictorError(f"predictor {name!r}: windows must be numeric (float32 binary channels), got dtype {windows.dtype}")
+    batch = np.ascontiguousarray(windows, dtype=np.float32)
+    if not np.all(np.isfinite(batch)):
+        raise PredictorError(f"predictor {name!r}: windows contain NaN or infinite values")
+    return batch
+
+
+def _set_threads(num_threads: int | None) -> None:
+    """Set torch's (process-wide) intra-op thread count when explicitly asked."""
+    if num_threads is None:
+        return
+    if not isinstance(num_threads, int) or num_threads < 1:
+        raise ConfigError(f"num_threads must be a positive int or None, got {num_threads!r}")
+    torch.set_num_threads(num_threads)
+
+
+class TorchPredictor(Predictor):
+    """A :class:`Predictor` backed by a torch occupancy network (returns sigmoid probabilities)."""
+
+    def __init__(
+        self,
+        model: OccupancyNet,
+        device: str | torch.device = "cpu",
+        name: str | None = None,
+        batch_size: int = 16,
+        channels_last: bool = True,
+        num_threads: int | None = None,
+    ) -> None:
+        if not isinstance(model, OccupancyNet):
+            raise PredictorError(f"TorchPredictor needs an OccupancyNet (SenseExpoNet, UNet, LamaGenerator), got {type(model).__name__}")
+        if not isinstance(batch_size, int) or batch_size < 1:
+            raise ConfigError(f"TorchPredictor batch_size must be a positive int, got {batch_size!r}")
+        _set_threads(num_threads)
+        self.device = torch.device(device)
+        self.channels_last = bool(channels_last)
+        self.batch_size = batch_size
+        self.name = name or f"{model.arch_name}-{getattr(model.config, 'size', '?')}"
+        self.model = model.to(self.device, memory_format=torch.channels_last if self.channels_last else torch.contiguous_format).eval()
+
+    @classmethod
+    def from_checkpoint(cls, path: str | Path, device: str | torch.device = "cpu", name: str | None = None, expected_arch: str | None = None, **kwargs: Any) -> "TorchPredictor":
+        """Rebuild the network saved by :func:`~senseexpo_gym.predictors.checkpoint.save_checkpoint` and wrap it."""
+        model, _meta = load_checkpoint(path, expected_arch=expected_arch)
+        if not isinstance(model, OccupancyNet):
+            raise PredictorError(f"checkpoint {path} holds a {model.arch_name!r} network, which is not a map predictor")
+        return cls(model, device=device, name=name or Path(path).stem, **kwargs)
+
+    def predict(self, windows: np.ndarray) -> np.ndarray:
+        """(N, 3, S, S) float32 binary windows -> (N, S, S) float32 occupancy probabilities."""
+        batch = as_window_batch(windows, self.model.in_channels, self.name)
+        self.model.eval()
+        outputs = []
+        with torch.inference_mode():
+            for start in range(0, batch.shape[0], self.batch_size):
+                x = torch.from_numpy(batch[start : start + self.batch_size]).to(self.device)
+                if self.channels_last:
+                    x = x.contiguous(memory_format=torch.channels_last)
+                outputs.append(self.model.probabilities(x)[:, 0].float().cpu().numpy())
+        return np.ascontiguousarray(np.concatenate(outputs, axis=0), dtype=np.float32)
+
+
+class _ProbabilityGraph(nn.Module):
+    """Wraps a network so that its exported graph outputs probabilities, not logits."""
+
+    def __init__(self, model: OccupancyNet) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, windows: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(self.model(windows))
+
+
+def _require_modules(purpose: str, *modules: str) -> None:
+    """Raise ``ModuleNotFoundError`` naming the pip packages an optional feature needs."""
+    absent = [module for module in modules if importlib.util.find_spec(module) is None]
+    if absent:
+        raise ModuleNotFoundError(f"{purpose} needs the optional package(s) {absent}: pip install {' '.join(absent)}", name=absent[0])
+
+
+def export_onnx(model: OccupancyNet, path: str | Path, window_cells: int = 256) -> Path:
+    """Export ``model``'s probability graph: input "windows" (N, 3, S, S) -> output "occupancy" (N, 1, S, S).
+
+    Uses torch's dynamo ONNX exporter (``rfft2``/``irfft2`` become ONNX DFT ops, opset 18).
+    The window side S is fixed to ``window_cells``; the batch size N is dynamic.
+    Needs the optional packages ``onnx`` and ``onnxscript``.
+    """
+    _require_modules("ONNX export", "onnx", "onnxscript")
+    if not isinstance(model, OccupancyNet):
+        raise PredictorError(f"export_onnx needs an OccupancyNet, got {type(model).__name__}")
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise MapNotFoundError(f"cannot write ONNX file {path}: folder {path.parent} does not exist")
+    example = torch.zeros(2, model.in_channels, window_cells, window_cells)
+    model.check_input(example)
+    graph = _ProbabilityGraph(model).eval()
+    batch = torch.export.Dim("batch", min=1, max=4096)
+    exporter_log = logging.getLogger("torch.onnx")
+    previous_level = exporter_log.level
+    exporter_log.setLevel(logging.ERROR)  # it warns about absent torchvision ops we do not use
+    try:
+        with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():  # it also prints progress lines
+            warnings.simplefilter("ignore")
+            torch.onnx.export(
+                graph,
+                (example,),
+                str(path),
+                input_names=["windows"],
+                output_names=["occupancy"],
+                dynamo=True,
+                opset_version=18,
+                dynamic_shapes={"windows": {0: batch}},
+            )
+    finally:
+        exporter_log.setLevel(previous_level)
+    return path
+
+
+class OnnxRuntimePredictor(Predictor):
+    """A :class:`Predictor` running an ONNX file from :func:`export_onnx` with ONNX Runtime on CPU."""
+
+    def __init__(self, path: str | Path, name: str | None = None, num_threads: int | None = None) -> None:
+        _require_modules("OnnxRuntimePredictor", "onnxruntime")
+        import onnxruntime
+
+        path = Path(path)
+        if not path.is_file():
+            raise MapNotFoundError(f"ONNX file {path} does not exist")
+        options = onnxruntime.SessionOptions()
+        if num_threads is not None:
+            if not isinstance(num_threads, int) or num_threads < 1:
+                raise ConfigError(f"num_threads must be a positive int or None, got {num_threads!r}")
+            options.intra_op_num_threads = num_threads
+            options.inter_op_num_threads = 1
+        try:
+            self.session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own Fail / InvalidGraph / InvalidProtobuf classes
+            raise PredictorError(f"ONNX file {path} cannot be loaded by ONNX Runtime: {exc}") from exc
+        inputs = self.session.get_inputs()
+        if len(inputs) != 1 or len(inputs[0].shape) != 4:
+            raise PredictorError(f"ONNX file {path} is not a window predictor: expected one (N, C, S, S) input, got {[(i.name, i.shape) for i in inputs]}")
+        self.input = inputs[0]
+        self.name = name or path.stem
+        self.input_shape = tuple(self.input.shape)
+
+    def predict(self, windows: np.ndarray) -> np.ndarray:
+        """(N, 3, S, S) float32 windows -> (N, S, S) float32 probabilities (S must be the exported window side)."""
+        batch = as_window_batch(windows, int(self.input_shape[1]), self.name)
+        if batch.shape[2:] != tuple(self.input_shape[2:]):
+            raise PredictorError(f"predictor {self.name!r}: exported for {self.input_shape[2]}x{self.input_shape[3]} windows, got {batch.shape[2]}x{batch.shape[3]}")
+        (occupancy,) = self.session.run(None, {self.input.name: batch})
+        return np.ascontiguousarray(occupancy[:, 0], dtype=np.float32)

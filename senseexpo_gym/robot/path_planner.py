@@ -1,0 +1,207 @@
+"""A* paths on a cost map (pyastar2d, 8-connected) and their smoothing into straight shortcuts.
+
+Decisions (documented here once):
+
+* **Start in the inflated zone.** A robot may stand on a cell that the cost map marks
+  impassable only because of the inflation margin (it started next to a wall, or the
+  belief changed around it). When the start cell is impassable and an ``escape_mask`` is
+  given, the escape cells within ``escape_radius_cells`` of the start become passable at
+  ``escape_weight`` per cell for this search only, so A* leaves the zone by the shortest
+  way out; cells outside the mask (observed obstacles and cells too close to them) stay
+  blocked. With no mask, or no escape route, the start is blocked and there is no path.
+* **Goal inside an obstacle or the inflated zone.** The goal is snapped to the nearest
+  passable cell within ``goal_snap_radius_cells`` (Euclidean, ties broken by row then
+  column); if there is none, there is no path. The snapped cell is the path's last cell.
+* pyastar2d charges the weight of the entered cell for straight and diagonal moves alike,
+  so its paths zig-zag; :func:`smooth_path` replaces runs of cells by straight shortcuts.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pyastar2d
+
+from senseexpo_gym.errors import ActionError, MapContentError
+
+DEFAULT_ESCAPE_RADIUS_CELLS = 4
+DEFAULT_ESCAPE_WEIGHT = 50.0
+DEFAULT_GOAL_SNAP_RADIUS_CELLS = 5
+SHORTCUT_SAMPLE_SPACING_CELLS = 0.5
+"""Spacing of the clearance samples along a shortcut; see :func:`smooth_path` for why the margin covers it."""
+
+
+def plan_path(
+    weights: np.ndarray,
+    start_rc: tuple[int, int],
+    goal_rc: tuple[int, int],
+    *,
+    escape_mask: np.ndarray | None = None,
+    escape_radius_cells: int = DEFAULT_ESCAPE_RADIUS_CELLS,
+    escape_weight: float = DEFAULT_ESCAPE_WEIGHT,
+    goal_snap_radius_cells: int = DEFAULT_GOAL_SNAP_RADIUS_CELLS,
+) -> np.ndarray | None:
+    """Cheapest 8-connected path from ``start_rc`` to ``goal_rc`` as (K, 2) int cells (start first), or None when unreachable.
+
+    ``weights`` follows pyastar2d: float32, >= 1, ``np.inf`` = impassable. See the module
+    docstring for the start-escape and goal-snap rules.
+    """
+    weights = _check_weights(weights)
+    start = _check_cell("start_rc", start_rc, weights.shape)
+    goal = _check_cell("goal_rc", goal_rc, weights.shape)
+    if not np.isfinite(weights[start]):
+        weights = _with_start_escape(weights, start, escape_mask, escape_radius_cells, escape_weight)
+        if weights is None:
+            return None
+    if not np.isfinite(weights[goal]):
+        goal = nearest_passable_cell(weights, goal, goal_snap_radius_cells)
+        if goal is None:
+            return None
+    path = pyastar2d.astar_path(weights, start, goal, allow_diagonal=True)
+    return None if path is None else path.astype(np.int64)
+
+
+def nearest_passable_cell(weights: np.ndarray, cell_rc: tuple[int, int], radius_cells: int) -> tuple[int, int] | None:
+    """The finite-weight cell nearest to ``cell_rc`` (Euclidean, within ``radius_cells``), or None."""
+    r, c = cell_rc
+    height, width = weights.shape
+    r0, r1 = max(r - radius_cells, 0), min(r + radius_cells + 1, height)
+    c0, c1 = max(c - radius_cells, 0), min(c + radius_cells + 1, width)
+    rows, cols = np.nonzero(np.isfinite(weights[r0:r1, c0:c1]))
+    if len(rows) == 0:
+        return None
+    distance_sq = (rows + r0 - r) ** 2 + (cols + c0 - c) ** 2
+    best = int(np.argmin(distance_sq))  # first minimum = smallest row, then column
+    if distance_sq[best] > radius_cells**2:
+        return None
+    return (int(rows[best] + r0), int(cols[best] + c0))
+
+
+def smooth_path(
+    path_rc: np.ndarray,
+    weights: np.ndarray,
+    clearance_cells: np.ndarray,
+    min_clearance_cells: float,
+    weight_tolerance: float = 0.0,
+    max_shortcut_cells: int = 64,
+) -> np.ndarray:
+    """Indices into ``path_rc`` of the waypoints kept after greedy straight shortcuts (first and last always kept).
+
+    From each kept waypoint the furthest later path cell (at most ``max_shortcut_cells``
+    ahead) is joined directly when every sample of the straight line between the two cell
+    centres (spaced at most half a cell) lies on a cell with ``clearance_cells >=
+    min_clearance_cells`` and a weight at most ``weight_tolerance`` above the dearest cell of
+    the path section it replaces (so a shortcut never cuts through unknown space the path
+    avoided; pass the cost map's soft cost as tolerance so that it may). Pass
+    ``min_clearance_cells >= robot_radius_cells + sqrt(2) + 1/4`` (the cost map's
+    ``shortcut_clearance_cells`` is): every point of the line is then at least the robot's
+    radius from every obstacle cell (half a cell diagonal between a sample and its cell
+    centre, another for the obstacle cell's extent, a quarter cell for the sample spacing).
+    """
+    path_rc = np.asarray(path_rc, dtype=np.int64)
+    count = len(path_rc)
+    if count <= 2:
+        return np.arange(count)
+    path_weights = weights[path_rc[:, 0], path_rc[:, 1]]
+    kept = [0]
+    anchor = 0
+    while anchor < count - 1:
+        last = min(anchor + max_shortcut_cells, count - 1)
+        if last <= anchor + 1 or clearance_cells[path_rc[anchor, 0], path_rc[anchor, 1]] < min_clearance_cells:
+            anchor += 1  # no shortcut can start on a cell without the shortcut clearance
+            kept.append(anchor)
+            continue
+        candidates = np.arange(anchor + 2, last + 1)
+        owner, rows, cols, first_sample, sample_counts = _line_samples(path_rc[anchor], path_rc[candidates])
+        clear = clearance_cells[rows, cols] >= min_clearance_cells
+        replaced_max = np.maximum.accumulate(path_weights[anchor : last + 1])[candidates - anchor] + weight_tolerance
+        cheap = weights[rows, cols] <= replaced_max[owner]
+        ok_per_sample = (clear & cheap).astype(np.int64)
+        ok = np.add.reduceat(ok_per_sample, first_sample) == sample_counts
+        good = np.nonzero(ok)[0]
+        anchor = int(candidates[good[-1]]) if len(good) else anchor + 1
+        kept.append(anchor)
+    return np.asarray(kept, dtype=np.int64)
+
+
+def shortcut_cells(from_rc: tuple[int, int], to_rc: tuple[int, int]) -> np.ndarray:
+    """(n, 2) int cells holding the samples :func:`smooth_path` checks on the straight line between two cell centres."""
+    _, rows, cols, _, _ = _line_samples(np.asarray(from_rc, dtype=np.int64), np.asarray([to_rc], dtype=np.int64))
+    return np.stack([rows, cols], axis=1)
+
+
+def path_length_cells(points_rc: np.ndarray) -> float:
+    """Euclidean length of a polyline of (row, col) points, in cells."""
+    points_rc = np.asarray(points_rc, dtype=float)
+    if len(points_rc) < 2:
+        return 0.0
+    steps = np.diff(points_rc, axis=0)
+    return float(np.hypot(steps[:, 0], steps[:, 1]).sum())
+
+
+# ---------------------------------------------------------------------- helpers
+def _line_samples(from_rc: np.ndarray, to_rc: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Cells of points spaced at most half a cell on the lines from one cell centre to several others.
+
+    Returns (owner, rows, cols, first_sample, sample_counts): sample i lies on the line to
+    ``to_rc[owner[i]]``; line j's samples are ``first_sample[j] : first_sample[j] + sample_counts[j]``.
+    """
+    offsets = (to_rc - from_rc).astype(float)
+    lengths = np.hypot(offsets[:, 0], offsets[:, 1])
+    sample_counts = np.ceil(lengths / SHORTCUT_SAMPLE_SPACING_CELLS).astype(np.int64) + 1
+    owner = np.repeat(np.arange(len(to_rc)), sample_counts)
+    first_sample = np.cumsum(sample_counts) - sample_counts
+    t = (np.arange(owner.size) - first_sample[owner]) / np.maximum(sample_counts[owner] - 1, 1)
+    points = from_rc + 0.5 + offsets[owner] * t[:, None]
+    rows = points[:, 0].astype(np.int64)  # points are >= 0.5, so truncation = floor
+    cols = points[:, 1].astype(np.int64)
+    return owner, rows, cols, first_sample, sample_counts
+
+
+def _with_start_escape(
+    weights: np.ndarray,
+    start: tuple[int, int],
+    escape_mask: np.ndarray | None,
+    radius_cells: int,
+    escape_weight: float,
+) -> np.ndarray | None:
+    """A copy of ``weights`` where the escape cells near the start cost ``escape_weight``; None when the start cannot escape."""
+    if escape_mask is None:
+        return None
+    escape_mask = np.asarray(escape_mask, dtype=bool)
+    if escape_mask.shape != weights.shape:
+        raise MapContentError(f"escape_mask shape {escape_mask.shape} differs from weights shape {weights.shape}")
+    if not escape_mask[start]:
+        return None
+    if not (math.isfinite(escape_weight) and escape_weight >= 1.0):
+        raise MapContentError(f"escape_weight must be a finite number >= 1, got {escape_weight!r}")
+    r, c = start
+    height, width = weights.shape
+    r0, r1 = max(r - radius_cells, 0), min(r + radius_cells + 1, height)
+    c0, c1 = max(c - radius_cells, 0), min(c + radius_cells + 1, width)
+    rows, cols = np.mgrid[r0:r1, c0:c1]
+    near = (rows - r) ** 2 + (cols - c) ** 2 <= radius_cells**2
+    relax = near & escape_mask[r0:r1, c0:c1] & np.isinf(weights[r0:r1, c0:c1])
+    relaxed = weights.copy()
+    relaxed[r0:r1, c0:c1][relax] = np.float32(escape_weight)
+    return relaxed
+
+
+def _check_weights(weights: np.ndarray) -> np.ndarray:
+    weights = np.asarray(weights)
+    if weights.ndim != 2 or weights.dtype != np.float32 or weights.size == 0:
+        raise MapContentError(f"A* weights must be a non-empty 2-D float32 array, got {weights.dtype} {weights.shape}")
+    if np.isnan(weights).any() or weights.min() < 1.0:
+        raise MapContentError("A* weights must be >= 1 (np.inf = impassable) and never NaN")
+    return weights
+
+
+def _check_cell(name: str, cell: tuple[int, int], shape: tuple[int, ...]) -> tuple[int, int]:
+    try:
+        row, col = (int(v) for v in cell)
+    except (TypeError, ValueError):
+        raise ActionError(f"{name} must be a (row, col) cell, got {cell!r}") from None
+    if not (0 <= row < shape[0] and 0 <= col < shape[1]):
+        raise ActionError(f"{name} {(row, col)} lies off the {shape[0]} x {shape[1]} grid")
+    return (row, col)

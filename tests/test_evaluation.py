@@ -1,0 +1,200 @@
+"""The evaluation loop: summaries and ratio tables, real episodes on procedural and real maps, errors, resume, CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from senseexpo_gym.evaluation import (
+    EpisodeKey, EpisodeRecord, EvaluationConfig, EvaluationResult, MapSpec, PolicySpec, collection_maps, evaluate,
+    procedural_maps,
+)
+from senseexpo_gym.evaluation.results import TRACE_COLUMNS, load_episode, save_episode, summarise
+from senseexpo_gym.policies import POLICY_NAMES, NearestFrontierPolicy
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def trace_of(coverage, accuracy=None):
+    n = len(coverage)
+    return {
+        "T": list(range(n)), "coverage": list(coverage), "predicted_coverage": list(coverage),
+        "prediction_accuracy": list(accuracy or [0.9] * n), "occupied_iou": [0.5] * n,
+        "path_length_m": [0.3 * t for t in range(n)], "step_wall_s": [0.01] * n,
+    }
+
+
+# ---------------------------------------------------------------------- schema and tables (no env)
+def test_summary_time_to_coverage_and_held_auc():
+    trace = trace_of([0.1, 0.4, 0.55, 0.65, 0.92])
+    s = summarise(trace, max_steps=9)
+    assert s.time_to_coverage == {"0.5": 2, "0.6": 3, "0.7": 4, "0.8": 4, "0.9": 4}
+    assert s.steps == 4 and s.final_coverage == 0.92
+    # mean over T = 0..9 with 0.92 held for T = 5..9
+    assert s.coverage_auc == pytest.approx((0.1 + 0.4 + 0.55 + 0.65 + 0.92 + 5 * 0.92) / 10)
+    assert summarise(trace_of([0.1, 0.2]), 5).time_to_coverage["0.5"] is None
+
+
+def test_ratio_table_pairs_episodes():
+    def record(policy, seed, coverage):
+        return EpisodeRecord(EpisodeKey(policy, "m", "d", 0, seed), "fp", "exploration_complete", 20, trace_of(coverage))
+
+    fast = [0.0, 0.3, 0.6, 0.95]  # reaches 50 % at T=2
+    slow = [0.0, 0.1, 0.2, 0.3, 0.55, 0.95]  # reaches 50 % at T=4
+    result = EvaluationResult([record("nearest_frontier", 0, slow), record("nearest_frontier", 1, slow),
+                               record("senseexpo_frontier", 0, fast), record("senseexpo_frontier", 1, slow)])
+    rows = {(r["policy"], r["coverage"]): r for r in result.ratio_table()}
+    ours = rows[("senseexpo_frontier", 0.5)]
+    assert ours["reference"] == "nearest_frontier" and ours["paired_episodes"] == 2
+    assert ours["time_ratio"] == pytest.approx((2 + 4) / (4 + 4))
+    assert ours["reduction_pct"] == pytest.approx(25.0)
+    assert rows[("nearest_frontier", 0.5)]["time_ratio"] == pytest.approx(1.0)
+    assert rows[("senseexpo_frontier", 0.6)]["time_ratio"] == pytest.approx((2 + 5) / (5 + 5))
+    never = [0.0, 0.1]
+    result = EvaluationResult([record("a", 0, never), record("b", 0, fast)])
+    row = {(r["policy"], r["coverage"]): r for r in result.ratio_table("a")}[("b", 0.5)]
+    assert row["paired_episodes"] == 0 and math.isnan(row["time_ratio"])
+
+
+def test_episode_files_round_trip_and_reject_other_schemas(tmp_path):
+    record = EpisodeRecord(EpisodeKey("p", "m", "d", None, 3), "abc", "max_steps", 4, trace_of([0.1, 0.2, 0.3]))
+    path = save_episode(tmp_path, record)
+    assert path.name == "p__d-m__start-default__seed-3.json"
+    assert not list(path.parent.glob("*.tmp"))
+    loaded = load_episode(path)
+    assert loaded.key == record.key and loaded.trace == record.trace and loaded.summary == record.summary
+    data = json.loads(path.read_text())
+    data["schema_version"] = 999
+    path.write_text(json.dumps(data))
+    assert load_episode(path) is None
+    path.write_text("{ half a file")
+    assert load_episode(path) is None
+
+
+# ---------------------------------------------------------------------- real episodes
+def comparable(result: EvaluationResult):
+    """Everything but wall-clock times."""
+    out = []
+    for e in result.episodes:
+        trace = {c: e.trace[c] for c in TRACE_COLUMNS if c != "step_wall_s"}
+        summary = {k: v for k, v in vars(e.summary).items() if k not in ("wall_s", "mean_step_wall_s")}
+        out.append((e.key, e.termination, e.error, trace, summary))
+    return out
+
+
+def test_every_policy_explores_a_small_procedural_floor_and_stops_by_itself():
+    config = EvaluationConfig(max_steps=600, progress=False)
+    result = evaluate(list(POLICY_NAMES), procedural_maps(1, "flat"), "published", [0], config)
+    assert len(result.episodes) == len(POLICY_NAMES)
+    for e in result.episodes:
+        assert e.termination in ("exploration_complete", "policy_done"), (e.key.policy, e.termination, e.error)
+        assert e.summary.final_coverage >= 0.95, (e.key.policy, e.summary.final_coverage)
+        assert e.summary.steps < 600
+
+
+@pytest.mark.slow
+def test_every_policy_runs_100_steps_on_kth_and_mrpb_from_published_starts(data_root):
+    from senseexpo_gym.evaluation.runner import published_start_count
+
+    maps = collection_maps("kth", str(data_root)) + collection_maps("mrpb", str(data_root))
+    assert len(maps) == 16
+    episodes = []
+    for spec in maps:
+        count = published_start_count("SenseExpo-v0", spec.env_overrides)
+        assert count >= 1 or spec.dataset == "kth", spec.name  # every MRPB world has published starts
+        for i, policy in enumerate(POLICY_NAMES):
+            start = i % count if count else None  # the policies share the map's published starts out
+            config = EvaluationConfig(max_steps=100, progress=False)
+            episodes.extend(evaluate([policy], [spec], [start], [0], config).episodes)
+    assert len(episodes) == 16 * len(POLICY_NAMES)
+    for e in episodes:
+        assert e.termination != "error", (e.key, e.error)
+        assert e.summary.steps == 100 or e.termination in ("exploration_complete", "policy_done"), (e.key, e.termination)
+        assert e.summary.final_coverage > 0.0 and e.summary.path_length_m > 0.0, e.key
+
+
+class RaisingPolicy(NearestFrontierPolicy):
+    """Raises on its 5th act."""
+
+    name = "raising"
+
+    def act(self, observation, info):
+        if info["step"] >= 4:
+            raise RuntimeError("policy exploded at T=4")
+        return super().act(observation, info)
+
+
+def make_raising_policy(env):
+    return RaisingPolicy()
+
+
+def test_a_raising_policy_and_a_truncated_episode_are_recorded_and_the_run_goes_on(tmp_path):
+    config = EvaluationConfig(max_steps=8, progress=False, out_dir=str(tmp_path))
+    maps = procedural_maps(1, "house")
+    result = evaluate([PolicySpec("raising", factory=make_raising_policy), "nearest_frontier"], maps, "published", [0, 1], config)
+    by_policy = {}
+    for e in result.episodes:
+        by_policy.setdefault(e.key.policy, []).append(e)
+    for e in by_policy["raising"]:
+        assert e.termination == "error" and e.error == "RuntimeError: policy exploded at T=4"
+        assert e.trace["T"] == [0, 1, 2, 3, 4]
+    for e in by_policy["nearest_frontier"]:
+        assert e.termination == "max_steps" and e.summary.steps == 8 and e.error is None
+    assert len(list((tmp_path / "episodes").glob("*.json"))) == 4
+    reloaded = EvaluationResult.load(tmp_path)
+    assert sorted(comparable(reloaded), key=str) == sorted(comparable(result), key=str)
+
+
+def test_resume_after_a_kill_equals_an_uninterrupted_run(tmp_path):
+    maps = procedural_maps(2, "flat")
+    policies = ["nearest_frontier", "random_frontier"]
+    seeds = [0, 1]
+    interrupted = tmp_path / "interrupted"
+    script = (
+        "import sys; from senseexpo_gym.evaluation import *\n"
+        f"evaluate({policies!r}, procedural_maps(2, 'flat'), 'published', {seeds!r}, "
+        f"EvaluationConfig(max_steps=150, progress=False, out_dir={str(interrupted)!r}))\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script], cwd=REPO_ROOT)
+    episodes = interrupted / "episodes"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list(episodes.glob("*.json")) if episodes.is_dir() else []) < 2:
+        time.sleep(0.05)
+    proc.kill()
+    proc.wait()
+    done_before = {p.name: p.stat().st_mtime_ns for p in episodes.glob("*.json")}
+    assert 2 <= len(done_before) < 8, "the run must be killed midway"
+
+    config = EvaluationConfig(max_steps=150, progress=False, out_dir=str(interrupted))
+    resumed = evaluate(policies, maps, "published", seeds, config)
+    for name, mtime in done_before.items():
+        assert (episodes / name).stat().st_mtime_ns == mtime, f"{name} was recomputed"
+    assert not list(episodes.glob("*.tmp")) or all(p.name.startswith(".") for p in episodes.glob("*.tmp"))
+
+    fresh = evaluate(policies, maps, "published", seeds, EvaluationConfig(max_steps=150, progress=False, out_dir=str(tmp_path / "fresh")))
+    assert comparable(resumed) == comparable(fresh)
+    assert len(resumed.episodes) == 8
+
+
+def test_cli_quick_style_run_writes_tables_and_figures(tmp_path):
+    from senseexpo_gym.evaluation.cli import main
+
+    out = tmp_path / "bench"
+    status = main(["--maps", "procedural:flat:1", "--policies", "nearest_frontier", "senseexpo_frontier",
+                   "--max-steps", "60", "--out", str(out), "--no-progress"])
+    assert status == 0
+    for name in ("summaries.csv", "traces.csv", "time_to_coverage.csv", "time_to_coverage.md", "curves_procedural.png", "run.json"):
+        assert (out / name).is_file(), name
+    header = (out / "time_to_coverage.md").read_text().splitlines()[0]
+    assert "T ratio vs reference" in header
+    summaries = (out / "summaries.csv").read_text().splitlines()
+    assert len(summaries) == 3 and "T_to_50pct" in summaries[0]
+    assert main(["--maps", "no-such-map-anywhere", "--out", str(out)]) == 2

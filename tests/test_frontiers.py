@@ -1,0 +1,142 @@
+"""Frontier detection: the mask definition, regions, the incremental tracker and the reachability check."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from senseexpo_gym.core.frontiers import FrontierTracker, frontier_mask, frontier_regions, reachable_frontier_exists
+from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN
+from senseexpo_gym.errors import ConfigError, MapContentError
+
+
+def reference_frontier(observed: np.ndarray) -> np.ndarray:
+    """Loop-by-loop definition: FREE with a 4-neighbour UNKNOWN inside the map."""
+    h, w = observed.shape
+    out = np.zeros((h, w), bool)
+    for r in range(h):
+        for c in range(w):
+            if observed[r, c] != FREE:
+                continue
+            for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+                rr, cc = r + dr, c + dc
+                if 0 <= rr < h and 0 <= cc < w and observed[rr, cc] == UNKNOWN:
+                    out[r, c] = True
+    return out
+
+
+def test_frontier_mask_matches_definition_on_random_maps():
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        observed = rng.integers(0, 3, size=(17, 23)).astype(np.uint8)
+        assert np.array_equal(frontier_mask(observed), reference_frontier(observed))
+
+
+def test_frontier_mask_ignores_diagonals_and_map_edge():
+    observed = np.full((5, 5), FREE, np.uint8)
+    observed[2, 2] = UNKNOWN
+    mask = frontier_mask(observed)
+    assert mask.sum() == 4 and mask[1, 2] and mask[3, 2] and mask[2, 1] and mask[2, 3]
+    assert not mask[1, 1]  # diagonal neighbour only
+    assert not frontier_mask(np.full((4, 4), FREE, np.uint8)).any()  # the map border is no frontier
+
+
+def test_frontier_regions_sizes_and_centroids():
+    observed = np.full((20, 30), UNKNOWN, np.uint8)
+    observed[2:8, 2:8] = FREE  # square room: a ring of 20 frontier cells
+    observed[12:14, 20:21] = FREE  # 2 free cells: a tiny region
+    regions = frontier_regions(observed, min_size_cells=3)
+    assert regions.count == 1
+    assert regions.sizes_cells.tolist() == [20]
+    np.testing.assert_allclose(regions.centroids_rc[0], [4.5, 4.5])
+    assert frontier_regions(observed, min_size_cells=1).count == 2
+    members = regions.all_members_rc()
+    assert len(members) == 1 and members[0].shape == (20, 2)
+    assert np.array_equal(np.sort(members[0], axis=0), np.sort(regions.members_rc(0), axis=0))
+    with pytest.raises(ConfigError):
+        frontier_regions(observed, min_size_cells=0)
+
+
+def test_bad_observed_maps_raise_library_errors():
+    with pytest.raises(MapContentError, match="uint8"):
+        frontier_mask(np.zeros((4, 4), np.int64))
+    with pytest.raises(MapContentError, match="2-D"):
+        frontier_mask(np.zeros(4, np.uint8))
+    tracker = FrontierTracker((4, 4))
+    with pytest.raises(MapContentError, match="shape"):
+        tracker.update(np.zeros((5, 4), np.uint8), (0, 1, 0, 1))
+    with pytest.raises(ConfigError, match="window"):
+        tracker.update(np.zeros((4, 4), np.uint8), "everything")
+
+
+def test_tracker_equals_full_recount_after_many_random_window_updates():
+    rng = np.random.default_rng(7)
+    observed = np.full((60, 80), UNKNOWN, np.uint8)
+    tracker = FrontierTracker(observed.shape)
+    tracker.reset(observed)
+    for _ in range(400):
+        r0, c0 = rng.integers(-5, 60), rng.integers(-5, 80)
+        r1, c1 = r0 + rng.integers(0, 12), c0 + rng.integers(0, 12)
+        rows, cols = slice(max(r0, 0), max(r1, 0)), slice(max(c0, 0), max(c1, 0))
+        patch = observed[rows, cols]
+        # Only unknown cells change, as in the belief update (plus occasional arbitrary edits).
+        new = rng.choice(np.array([FREE, OCCUPIED], np.uint8), size=patch.shape, p=[0.8, 0.2])
+        patch[...] = np.where(patch == UNKNOWN, new, patch) if rng.random() < 0.9 else rng.integers(0, 3, patch.shape)
+        tracker.update(observed, (r0, r1, c0, c1))
+        full = frontier_mask(observed)
+        assert tracker.count == int(full.sum())
+    assert np.array_equal(tracker.mask, frontier_mask(observed))
+    assert tracker.update(observed, None) == int(frontier_mask(observed).sum())
+
+
+def test_tracker_update_costs_far_less_than_a_full_pass(kth_floor_observed):
+    observed, window = kth_floor_observed
+    tracker = FrontierTracker(observed.shape)
+    tracker.reset(observed)
+
+    def best_of(fn, repeats=15):
+        times = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t)
+        return min(times)
+
+    incremental = best_of(lambda: tracker.update(observed, window))
+    full = best_of(lambda: int(frontier_mask(observed).sum()))
+    assert tracker.count == int(frontier_mask(observed).sum())
+    assert incremental * 5 < full, f"incremental {incremental * 1e3:.3f} ms vs full pass {full * 1e3:.3f} ms"
+
+
+@pytest.fixture(scope="module")
+def kth_floor_observed(data_root):
+    """A KTH test floor at 0.1 m, observed in a 20 m disc around its centre, and a 6 m scan window."""
+    occ = np.load(data_root / "kth" / "grids" / "50015847" / "occ_map.npy")
+    gt = np.where(occ[::2, ::2] == 0, OCCUPIED, FREE).astype(np.uint8)
+    h, w = gt.shape
+    rr, cc = np.ogrid[:h, :w]
+    disc = (rr - h // 2) ** 2 + (cc - w // 2) ** 2 <= 200**2
+    observed = np.where(disc, gt, UNKNOWN).astype(np.uint8)
+    return observed, (h // 2 - 30, h // 2 + 30, w // 2 - 30, w // 2 + 30)
+
+
+def test_reachable_frontier_exists_respects_walls_and_passability():
+    observed = np.full((20, 20), FREE, np.uint8)
+    observed[:, 10] = OCCUPIED  # wall splitting the map
+    observed[5:8, 15:18] = UNKNOWN  # an unknown pocket on the right side
+    weights = np.where(observed == OCCUPIED, np.inf, 1.0).astype(np.float32)
+    assert reachable_frontier_exists(observed, weights, (10, 15))  # same side as the pocket
+    assert not reachable_frontier_exists(observed, weights, (10, 3))  # behind the wall
+    weights[:, 11:] = np.inf  # the right side becomes impassable (inflation) but the frontier stays
+    weights[4:9, 14:19] = np.inf
+    assert not reachable_frontier_exists(observed, weights, (10, 3))
+    # Frontier cells that are themselves impassable (inflation) count through a reachable 8-neighbour ...
+    weights = np.where(observed == OCCUPIED, np.inf, 1.0).astype(np.float32)
+    weights[4:9, 14:19] = np.inf  # the pocket's frontier ring and the pocket
+    assert reachable_frontier_exists(observed, weights, (10, 15))
+    # ... but not when that neighbourhood is impassable as well.
+    weights[3:10, 13:20] = np.inf
+    assert not reachable_frontier_exists(observed, weights, (10, 15))
+    assert not reachable_frontier_exists(np.full((5, 5), FREE, np.uint8), np.ones((5, 5), np.float32), (2, 2))

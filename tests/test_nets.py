@@ -1,0 +1,361 @@
+"""The predictor networks, their checkpoints and TorchPredictor: sizes, shapes, ablations, round trips, errors."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from senseexpo_gym.errors import ConfigError, MapNotFoundError, PredictorError
+from senseexpo_gym.predictors.base import check_prediction
+from senseexpo_gym.predictors.checkpoint import load_checkpoint, load_weights_into, save_checkpoint
+from senseexpo_gym.predictors.nets import (
+    DiscriminatorConfig,
+    LamaConfig,
+    LamaGenerator,
+    PatchDiscriminator,
+    SenseExpoNet,
+    SenseExpoNetConfig,
+    UNet,
+    UNetConfig,
+    build_network,
+    count_parameters,
+)
+from senseexpo_gym.predictors.registry import make_predictor
+from senseexpo_gym.predictors.torch_predictor import TorchPredictor, export_onnx
+
+torch.manual_seed(0)
+
+# Paper Table I sizes (LaMa: 27.0M LaMa-Fourier, 51.0M Big LaMa; "S" has no paper figure).
+PAPER_PARAMETERS = {
+    (SenseExpoNet, "S"): 709e3,
+    (SenseExpoNet, "M"): 5.0e6,
+    (SenseExpoNet, "L"): 20.6e6,
+    (UNet, "S"): 1.1e6,
+    (UNet, "M"): 6.1e6,
+    (UNet, "L"): 24.5e6,
+    (LamaGenerator, "M"): 27.0e6,
+    (LamaGenerator, "L"): 51.0e6,
+}
+
+
+def real_windows(data_root: Path, count: int = 2, window_cells: int = 256, sensor_radius_cells: int = 60) -> tuple[np.ndarray, np.ndarray]:
+    """Observed (N, 3, S, S) windows and ground-truth (N, S, S) occupancy cut from a real KTH floor (MapEx grid)."""
+    occupancy = np.load(data_root / "kth" / "grids" / "50010535_PLAN1" / "occ_map.npy") == 0
+    rows, cols = occupancy.shape
+    yy, xx = np.mgrid[:window_cells, :window_cells]
+    seen = (yy - window_cells / 2) ** 2 + (xx - window_cells / 2) ** 2 <= sensor_radius_cells**2
+    windows, truths = [], []
+    for i in range(count):
+        top, left = (rows - window_cells) // 2, (cols - window_cells) * (i + 1) // (count + 1)
+        truth = occupancy[top : top + window_cells, left : left + window_cells]
+        window = np.zeros((3, window_cells, window_cells), np.float32)
+        window[0] = seen & ~truth
+        window[2] = seen & truth
+        window[1] = ~seen
+        windows.append(window)
+        truths.append(truth.astype(np.float32))
+    return np.stack(windows), np.stack(truths)
+
+
+# --------------------------------------------------------------------------- sizes
+
+
+@pytest.mark.parametrize(("network", "size"), list(PAPER_PARAMETERS))
+def test_parameter_counts_match_the_paper_within_ten_percent(network, size):
+    with torch.device("meta"):  # count only: no weights are allocated
+        model = network(network.config_class.for_size(size))
+    count = count_parameters(model)
+    assert abs(count - PAPER_PARAMETERS[(network, size)]) <= 0.10 * PAPER_PARAMETERS[(network, size)], count
+
+
+def test_sizes_grow_and_discriminator_has_the_papers_channels():
+    counts = [count_parameters(SenseExpoNet(SenseExpoNetConfig.for_size(s))) for s in "SM"]
+    assert counts[0] < counts[1]
+    disc = PatchDiscriminator()
+    down_widths = [block[0].out_channels for block in disc.down]
+    up_widths = [block[0].out_channels for block in disc.up]
+    assert down_widths == [32, 64, 128, 256] and up_widths == [128, 64, 32]
+    assert disc.down[0][0].in_channels == 4
+
+
+def test_unknown_size_and_bad_config_values_raise_config_error():
+    with pytest.raises(ConfigError, match="unknown size 'XL'"):
+        SenseExpoNetConfig.for_size("XL")
+    with pytest.raises(ConfigError, match="transformer_heads"):
+        SenseExpoNetConfig(embed_dim=30, transformer_heads=4)
+    with pytest.raises(ConfigError, match="window_cells"):
+        SenseExpoNetConfig(window_cells=250)
+    with pytest.raises(ConfigError, match="depth"):
+        UNetConfig(depth=0)
+    with pytest.raises(ConfigError, match="unknown config field"):
+        UNetConfig.from_dict({"base_width": 8, "colour": "red"})
+
+
+# --------------------------------------------------------------------------- forward passes
+
+
+@pytest.mark.parametrize(
+    "model",
+    [SenseExpoNet(), UNet(UNetConfig.for_size("S")), LamaGenerator(LamaConfig.for_size("S"))],
+    ids=["senseexpo_S", "unet_S", "lama_S"],
+)
+def test_full_window_forward_gives_one_logit_channel_and_sigmoid_probabilities(model, data_root):
+    windows, _ = real_windows(data_root, count=1)
+    x = torch.from_numpy(windows)
+    model.eval()
+    with torch.inference_mode():
+        logits = model(x)
+        probabilities = model.probabilities(x)
+    assert logits.shape == (1, 1, 256, 256)
+    assert torch.allclose(probabilities, torch.sigmoid(logits))
+    assert 0.0 <= float(probabilities.min()) and float(probabilities.max()) <= 1.0
+
+
+def test_discriminator_returns_half_resolution_patch_logits():
+    disc = PatchDiscriminator().eval()
+    windows, maps = torch.rand(2, 3, 256, 256), torch.rand(2, 1, 256, 256)
+    with torch.inference_mode():
+        logits = disc(windows, maps)
+    assert logits.shape == (2, 1, 256 // disc.output_stride, 256 // disc.output_stride)
+    assert torch.allclose(disc.probabilities(windows, maps), torch.sigmoid(logits))
+    with pytest.raises(PredictorError, match=r"\(N, 1, H, W\)"):
+        disc(windows, torch.rand(2, 3, 256, 256))
+    with pytest.raises(PredictorError, match="differ"):
+        disc(windows, torch.rand(2, 1, 128, 128))
+
+
+@pytest.mark.parametrize("window_cells", [32, 64, 128])
+def test_senseexpo_net_is_fully_convolutional_over_multiples_of_its_patch(window_cells):
+    model = SenseExpoNet().eval()
+    with torch.inference_mode():
+        assert model(torch.rand(2, 3, window_cells, window_cells)).shape == (2, 1, window_cells, window_cells)
+        assert model(torch.rand(1, 3, window_cells, 2 * window_cells)).shape == (1, 1, window_cells, 2 * window_cells)
+
+
+@pytest.mark.parametrize(
+    "model",
+    [SenseExpoNet(), UNet(), LamaGenerator(LamaConfig.for_size("S"))],
+    ids=["senseexpo", "unet", "lama"],
+)
+def test_wrong_input_shapes_raise_predictor_error(model):
+    multiple = model.input_multiple_cells
+    with pytest.raises(PredictorError, match=r"\(N, 3, H, W\)"):
+        model(torch.rand(1, 4, 64, 64))
+    with pytest.raises(PredictorError, match=r"\(N, 3, H, W\)"):
+        model(torch.rand(3, 64, 64))
+    with pytest.raises(PredictorError, match=f"multiple of {multiple}"):
+        model(torch.rand(1, 3, 64 + multiple // 2, 64))
+    with pytest.raises(PredictorError, match="floating-point"):
+        model(torch.ones(1, 3, 64, 64, dtype=torch.int64))
+
+
+# --------------------------------------------------------------------------- ablations
+
+
+ABLATIONS = {
+    "full": dict(use_transformer=True, use_ffc=True),
+    "transformer_only": dict(use_transformer=True, use_ffc=False),
+    "ffc_only": dict(use_transformer=False, use_ffc=True),
+    "unet_only": dict(use_transformer=False, use_ffc=False),
+}
+
+
+def _module_types(model: torch.nn.Module) -> set[str]:
+    return {type(m).__name__ for m in model.modules()}
+
+
+def test_ablation_flags_change_structure_and_parameter_count():
+    models = {name: SenseExpoNet(SenseExpoNetConfig.for_size("S", **flags)) for name, flags in ABLATIONS.items()}
+    counts = {name: count_parameters(m) for name, m in models.items()}
+    assert len(set(counts.values())) == 4, counts
+    assert counts["full"] > counts["transformer_only"] > counts["ffc_only"] > counts["unet_only"]
+    assert counts["full"] <= 0.71e6  # every variant stays within the S budget
+    assert {"TransformerEncoder", "FourierUnit"} <= _module_types(models["full"])
+    assert "FourierUnit" not in _module_types(models["transformer_only"])
+    assert "TransformerEncoder" not in _module_types(models["ffc_only"]) and "FourierUnit" in _module_types(models["ffc_only"])
+    assert not {"TransformerEncoder", "FourierUnit", "ViTPatchEncoder"} & _module_types(models["unet_only"])
+
+
+@pytest.mark.parametrize("name", list(ABLATIONS))
+def test_only_the_global_modules_link_distant_parts_of_the_window(name):
+    """Obstacles in the top-left patch change the far (bottom-right) context cell through Transformer or FFC;
+    without either, the bottom-right output cell is exactly unaffected (the conv receptive field is ~47 cells)."""
+    model = SenseExpoNet(SenseExpoNetConfig.for_size("S", **ABLATIONS[name])).eval()
+    x = torch.zeros(1, 3, 256, 256)
+    x[:, 1] = 1.0  # all uncertain
+    changed = x.clone()
+    changed[:, :, :16, :16] = 0.0
+    changed[:, 2, :16, :16] = 1.0
+    with torch.inference_mode():
+        context, changed_context = model.global_context(x), model.global_context(changed)
+        output_delta = (model(changed) - model(x))[0, 0, -1, -1].abs().item()
+    if name == "unet_only":
+        assert context is None and output_delta == 0.0
+    else:
+        assert context.shape == (1, model.config.embed_dim, 16, 16)
+        assert (changed_context - context)[0, :, -1, -1].abs().max().item() > 1e-4
+
+
+# --------------------------------------------------------------------------- checkpoints
+
+
+def _trained_state(model: torch.nn.Module) -> torch.nn.Module:
+    """Perturb weights and BatchNorm statistics so a round trip can't pass with default initialisation."""
+    model.train()
+    with torch.no_grad():
+        model(torch.rand(2, 3, 64, 64))
+        for parameter in model.parameters():
+            parameter.add_(0.01 * torch.randn_like(parameter))
+    return model.eval()
+
+
+@pytest.mark.parametrize(
+    "model",
+    [SenseExpoNet(SenseExpoNetConfig.for_size("S", use_ffc=False)), UNet(), LamaGenerator(LamaConfig.for_size("S"))],
+    ids=["senseexpo", "unet", "lama"],
+)
+def test_checkpoint_round_trip_gives_identical_outputs(model, tmp_path):
+    model = _trained_state(model)
+    extra = {"recipe": {"lr": 2e-4, "epochs": 3, "loss_weights": [1.0, 0.5, 10.0]}, "metrics": {"psnr": 9.0}, "resnet_pl": True}
+    path = save_checkpoint(tmp_path / "model.pt", model, extra=extra)
+    assert [p.name for p in tmp_path.iterdir()] == ["model.pt"]  # one file, no temporary left behind
+    raw = torch.load(path, weights_only=True)  # plain content only
+    assert raw["arch"] == model.arch_name and raw["config"] == model.config.to_dict()
+    loaded, meta = load_checkpoint(path, expected_arch=model.arch_name)
+    assert type(loaded) is type(model) and loaded.config == model.config and not loaded.training
+    assert meta["extra"] == extra and meta["arch"] == model.arch_name
+    x = torch.rand(2, 3, 64, 64)
+    with torch.inference_mode():
+        assert torch.equal(model(x), loaded(x))
+
+
+def test_save_replaces_an_existing_checkpoint_and_discriminator_round_trips(tmp_path):
+    path = tmp_path / "disc.pt"
+    save_checkpoint(path, UNet(), extra={})
+    disc = PatchDiscriminator().eval()
+    save_checkpoint(path, disc, extra={"role": "discriminator"})
+    loaded, meta = load_checkpoint(path)
+    assert isinstance(loaded, PatchDiscriminator) and meta["extra"]["role"] == "discriminator"
+    windows, maps = torch.rand(1, 3, 64, 64), torch.rand(1, 1, 64, 64)
+    with torch.inference_mode():
+        assert torch.equal(disc(windows, maps), loaded(windows, maps))
+    with pytest.raises(PredictorError, match="not a map predictor"):
+        TorchPredictor.from_checkpoint(path)
+
+
+def test_checkpoint_of_another_architecture_or_config_is_rejected(tmp_path):
+    path = save_checkpoint(tmp_path / "senseexpo.pt", SenseExpoNet(), extra={})
+    with pytest.raises(PredictorError, match="'senseexpo_net', expected 'unet'"):
+        load_checkpoint(path, expected_arch="unet")
+    with pytest.raises(PredictorError, match="but the model is 'unet'"):
+        load_weights_into(path, UNet())
+    with pytest.raises(PredictorError, match="embed_dim: file has 64, expected 32"):
+        load_weights_into(path, SenseExpoNet(SenseExpoNetConfig.for_size("S", embed_dim=32)))
+    with pytest.raises(PredictorError, match="encoder_widths"):
+        load_checkpoint(path, expected_config={"encoder_widths": (16, 32, 64, 128, 256)})
+    target = SenseExpoNet()
+    load_weights_into(path, target)  # the matching config loads
+
+
+def test_checkpoint_whose_config_does_not_fit_its_weights_is_rejected(tmp_path):
+    path = tmp_path / "tampered.pt"
+    save_checkpoint(path, UNet(), extra={})
+    payload = torch.load(path, weights_only=True)
+    payload["config"]["base_width"] = 16  # the weights are for width 12
+    torch.save(payload, path)
+    with pytest.raises(PredictorError, match=r"does not fit unet\[S\]: mis-shaped"):
+        load_checkpoint(path)
+    payload["config"]["base_width"] = -1
+    torch.save(payload, path)
+    with pytest.raises(PredictorError, match="base_width"):
+        load_checkpoint(path)
+
+
+def test_corrupt_truncated_foreign_and_missing_files_are_rejected(tmp_path):
+    good = save_checkpoint(tmp_path / "good.pt", UNet(), extra={})
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    with pytest.raises(PredictorError, match="truncated.pt cannot be read"):
+        load_checkpoint(truncated)
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"\x00not a checkpoint" * 64)
+    with pytest.raises(PredictorError, match="garbage.pt cannot be read"):
+        load_checkpoint(garbage)
+    foreign = tmp_path / "state_dict_only.pt"
+    torch.save(UNet().state_dict(), foreign)
+    with pytest.raises(PredictorError, match="not a senseexpo_gym checkpoint"):
+        load_checkpoint(foreign)
+    with pytest.raises(MapNotFoundError, match="absent.pt does not exist") as missing:
+        load_checkpoint(tmp_path / "absent.pt")
+    assert isinstance(missing.value, FileNotFoundError)
+
+
+def test_metadata_must_be_plain_values(tmp_path):
+    with pytest.raises(PredictorError, match=r"extra\['optimizer'\] is a SGD"):
+        save_checkpoint(tmp_path / "x.pt", UNet(), extra={"optimizer": torch.optim.SGD(UNet().parameters(), lr=0.1)})
+    with pytest.raises(PredictorError, match="not the model's config"):
+        save_checkpoint(tmp_path / "x.pt", UNet(), config=UNetConfig.for_size("M"), extra={})
+    assert not list(tmp_path.iterdir())
+
+
+def test_build_network_rejects_unknown_architecture():
+    with pytest.raises(ConfigError, match="unknown network architecture 'resnet'"):
+        build_network("resnet", {})
+
+
+# --------------------------------------------------------------------------- TorchPredictor
+
+
+def test_torch_predictor_on_real_windows_matches_the_model(data_root, tmp_path):
+    model = _trained_state(SenseExpoNet())
+    windows, _ = real_windows(data_root, count=3)
+    predictor = TorchPredictor(model, batch_size=2)
+    probabilities = predictor(windows)
+    assert probabilities.shape == (3, 256, 256) and probabilities.dtype == np.float32
+    check_prediction(probabilities, windows, predictor.name)
+    with torch.inference_mode():
+        expected = model.probabilities(torch.from_numpy(windows))[:, 0].numpy()
+    np.testing.assert_allclose(probabilities, expected, atol=1e-5)
+    path = save_checkpoint(tmp_path / "senseexpo_s.pt", model, extra={})
+    for loaded in (TorchPredictor.from_checkpoint(path), make_predictor(str(path)), make_predictor(path)):
+        np.testing.assert_allclose(loaded(windows), probabilities, atol=1e-5)
+    assert TorchPredictor.from_checkpoint(path).name == "senseexpo_s"
+
+
+def test_torch_predictor_rejects_bad_windows_and_non_predictors():
+    predictor = TorchPredictor(UNet(), name="unet-test")
+    with pytest.raises(PredictorError, match=r"'unet-test'.*\(N, 3, S, S\)"):
+        predictor(np.zeros((1, 2, 64, 64), np.float32))
+    with pytest.raises(PredictorError, match="numpy array"):
+        predictor([[0.0]])
+    bad = np.zeros((1, 3, 64, 64), np.float32)
+    bad[0, 0, 0, 0] = np.nan
+    with pytest.raises(PredictorError, match="NaN"):
+        predictor(bad)
+    with pytest.raises(PredictorError, match="multiple of 16"):
+        predictor(np.zeros((1, 3, 40, 40), np.float32))
+    with pytest.raises(PredictorError, match="needs an OccupancyNet"):
+        TorchPredictor(PatchDiscriminator())
+    with pytest.raises(ConfigError, match="batch_size"):
+        TorchPredictor(UNet(), batch_size=0)
+
+
+def test_onnx_export_matches_eager_or_says_what_to_install(tmp_path, monkeypatch):
+    model = _trained_state(SenseExpoNet())
+    windows = np.random.default_rng(0).random((2, 3, 64, 64)).astype(np.float32)
+    if importlib.util.find_spec("onnx") and importlib.util.find_spec("onnxscript") and importlib.util.find_spec("onnxruntime"):
+        from senseexpo_gym.predictors.torch_predictor import OnnxRuntimePredictor
+
+        path = export_onnx(model, tmp_path / "senseexpo.onnx", window_cells=64)
+        runtime = OnnxRuntimePredictor(path, num_threads=1)
+        np.testing.assert_allclose(runtime(windows), TorchPredictor(model)(windows), atol=1e-5)
+        with pytest.raises(PredictorError, match="exported for 64x64"):
+            runtime(np.zeros((1, 3, 32, 32), np.float32))
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "onnx" else real_find_spec(name, *a))
+    with pytest.raises(ModuleNotFoundError, match="pip install onnx"):
+        export_onnx(model, tmp_path / "absent.onnx", window_cells=64)

@@ -1,0 +1,367 @@
+"""Exploration policies on hand-built belief maps: Algorithm 1 exactly, snapping, path-nearest, MapEx IG, seeding, commitment."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from senseexpo_gym.core.frontiers import frontier_mask
+from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, Pose
+from senseexpo_gym.core.planner_view import PlannerView
+from senseexpo_gym.errors import ConfigError
+from senseexpo_gym.policies import (
+    MapExConfig, MapExPolicy, NearestFrontierPolicy, RandomFrontierPolicy, SenseExpoFrontierConfig,
+    SenseExpoFrontierPolicy, make_policy,
+)
+from senseexpo_gym.policies.path_costs import path_cost_field_m, reachable_mask
+from senseexpo_gym.predictors.base import Predictor
+from senseexpo_gym.predictors.heuristic import UniformPredictor
+from senseexpo_gym.robot.costmap import InflatedCostMap
+
+RES_M = 0.1
+
+
+def make_view(observed, predicted=None, robot_rc=(5, 5), sensor_range_m=4.0, step=0, unknown_cost=2.0):
+    """A PlannerView over a hand-built belief with the navigator's real inflated cost map (robot radius 0.2 m)."""
+    observed = np.asarray(observed, dtype=np.uint8)
+    if predicted is None:
+        predicted = np.where(observed == FREE, 0.0, np.where(observed == OCCUPIED, 1.0, 0.5)).astype(np.float32)
+    costmap = InflatedCostMap(observed.shape, RES_M, 0.2, unknown_cost=unknown_cost)
+    costmap.full_update(observed)
+    h = observed.shape[0]
+    pose = Pose((robot_rc[1] + 0.5) * RES_M, (h - robot_rc[0] - 0.5) * RES_M, 0.0)
+    return PlannerView(observed, np.asarray(predicted, np.float32), costmap.weights, pose, RES_M, (0.0, 0.0), sensor_range_m, 0.2, step)
+
+
+def info_for(view, **flags):
+    return {"planner_view": view, "goal_reached": False, "goal_unreachable": False, "blocked": False, **flags}
+
+
+def goal_cell(policy, view, **flags):
+    action = policy.act(None, info_for(view, **flags))
+    np.testing.assert_allclose(action, view.action_for_cell(*policy.goal.cell_rc)) if policy.goal else None
+    return policy.goal.cell_rc if policy.goal else None
+
+
+# ---------------------------------------------------------------------- SenseExpo (Algorithm 1)
+def test_senseexpo_frontier_points_are_observed_free_next_to_predicted_uncertain():
+    rng = np.random.default_rng(3)
+    observed = rng.choice(np.array([FREE, UNKNOWN, OCCUPIED], np.uint8), size=(30, 30), p=[0.5, 0.4, 0.1])
+    predicted = rng.choice(np.array([0.0999, 0.10, 0.5, 0.90, 0.9001], np.float32), size=(30, 30))
+    predicted[observed == FREE] = 0.0
+    predicted[observed == OCCUPIED] = 1.0
+    policy = SenseExpoFrontierPolicy()
+    got = policy.frontier_points(observed, predicted)
+    expected = np.zeros_like(got)
+    for r in range(30):
+        for c in range(30):
+            if observed[r, c] != FREE:
+                continue
+            for rr, cc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
+                if 0 <= rr < 30 and 0 <= cc < 30 and 0.10 <= predicted[rr, cc] <= 0.90:
+                    expected[r, c] = True
+    assert got.any() and np.array_equal(got, expected)
+
+
+def two_frontier_scene(predicted_far=0.5, predicted_near=0.5):
+    """A walled room: a short frontier (6 cells) next to the robot, a long one (36 cells) 5.5 m away."""
+    observed = np.full((40, 70), OCCUPIED, np.uint8)
+    observed[2:38, 2:60] = FREE
+    observed[2:38, 60:64] = UNKNOWN  # far frontier: column 59, rows 2..37
+    observed[2:8, 0:2] = UNKNOWN  # near frontier: column 2, rows 2..7
+    predicted = np.where(observed == FREE, 0.0, np.where(observed == OCCUPIED, 1.0, 0.5)).astype(np.float32)
+    predicted[2:38, 60:64] = predicted_far
+    predicted[2:8, 0:2] = predicted_near
+    return make_view(observed, predicted, robot_rc=(5, 6))
+
+
+def test_senseexpo_clusters_utilities_and_argmax():
+    view = two_frontier_scene()
+    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(distance_weight_m2_per_m=0.01))
+    clusters = policy.cluster(view, policy.frontier_points(view.observed, view.predicted), 3)
+    assert len(clusters.members_rc) == 2
+    by_size = np.argsort(clusters.sizes_m2)
+    near, far = by_size
+    np.testing.assert_allclose(clusters.sizes_m2[[near, far]], [6 * RES_M**2, 36 * RES_M**2])
+    np.testing.assert_allclose(clusters.centroids_rc[near], [4.5, 2.0])
+    np.testing.assert_allclose(clusters.centroids_rc[far], [19.5, 59.0])
+    # cost = straight-line metres from the robot pose to the centroid's world position
+    for k in (near, far):
+        x, y = view.cell_centre_m(*clusters.centroids_rc[k])
+        assert clusters.costs_m[k] == pytest.approx(np.hypot(x - view.pose.x_m, y - view.pose.y_m))
+    np.testing.assert_allclose(clusters.utilities, clusters.sizes_m2 - 0.01 * clusters.costs_m)
+    # w = 0.01: the far cluster's 0.30 m² more area beats ~5.5 m more travel -> far wins ...
+    assert clusters.utilities[far] > clusters.utilities[near]
+    assert goal_cell(policy, view) == (20, 59)  # centroid (19.5, 59) rounds to row 20 (half up)
+    # ... while w = 0.1 makes the travel dominate -> near wins.
+    near_policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(distance_weight_m2_per_m=0.1))
+    assert goal_cell(near_policy, view) == (5, 2)
+
+
+def test_senseexpo_ignores_frontiers_predicted_confident_and_falls_back_to_observed():
+    # The far frontier is predicted confidently free: only the near one is a SenseExpo frontier.
+    view = two_frontier_scene(predicted_far=0.05)
+    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(distance_weight_m2_per_m=0.0))
+    assert goal_cell(policy, view) == (5, 2)
+    assert policy.goal.source == "predicted"
+    # Every frontier predicted confidently (free / obstacle): no predicted frontier, observed ones remain.
+    view = two_frontier_scene(predicted_far=0.05, predicted_near=0.95)
+    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(distance_weight_m2_per_m=0.0))
+    assert not policy.frontier_points(view.observed, view.predicted).any()
+    assert goal_cell(policy, view) == (20, 59)  # the largest observed cluster
+    assert policy.goal.source == "observed" and not policy.done
+
+
+def test_senseexpo_predicted_free_region_reading_reaches_into_predicted_free_space():
+    observed = np.full((30, 60), OCCUPIED, np.uint8)
+    observed[2:28, 2:20] = FREE
+    observed[2:28, 20:58] = UNKNOWN
+    predicted = np.where(observed == FREE, 0.0, np.where(observed == OCCUPIED, 1.0, 0.5)).astype(np.float32)
+    predicted[2:28, 20:40] = 0.02  # the predictor calls the next 2 m free
+    view = make_view(observed, predicted, robot_rc=(15, 5))
+    observed_reading = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(dbscan_eps_m=0.3))
+    assert not observed_reading.frontier_points(observed, predicted).any()  # boundary free/uncertain is at col 39
+    predicted_reading = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(free_region="predicted"))
+    points = predicted_reading.frontier_points(observed, predicted)
+    assert set(np.argwhere(points)[:, 1]) == {39}
+    assert goal_cell(predicted_reading, view)[1] == 39
+
+
+def test_senseexpo_centroid_in_an_obstacle_snaps_to_the_nearest_reachable_member():
+    # An L-shaped frontier around a wall block: its centroid lies inside the block.
+    observed = np.full((40, 40), OCCUPIED, np.uint8)
+    observed[2:38, 2:38] = FREE
+    observed[10:30, 10:30] = UNKNOWN
+    observed[10:27, 10:27] = OCCUPIED  # unknown L of width 3 along the block's right and bottom sides
+    predicted = np.where(observed == FREE, 0.0, np.where(observed == OCCUPIED, 1.0, 0.5)).astype(np.float32)
+    view = make_view(observed, predicted, robot_rc=(35, 35))
+    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(dbscan_eps_m=0.3))
+    clusters = policy.cluster(view, policy.frontier_points(observed, predicted), 3)
+    assert len(clusters.members_rc) == 1
+    centroid = clusters.centroids_rc[0]
+    assert observed[int(round(centroid[0])), int(round(centroid[1]))] != FREE
+    cell = goal_cell(policy, view)
+    members = clusters.members_rc[0]
+    allowed = reachable_mask(view.cost_weights, view.robot_cell)
+    ok = members[allowed[members[:, 0], members[:, 1]]]
+    d2 = ((ok - centroid) ** 2).sum(axis=1)
+    assert tuple(ok[np.argmin(d2)]) == cell and allowed[cell]
+
+
+def test_senseexpo_done_only_when_no_observed_frontier_remains():
+    observed = np.full((20, 20), OCCUPIED, np.uint8)
+    observed[2:18, 2:18] = FREE
+    view = make_view(observed, robot_rc=(10, 10))
+    policy = SenseExpoFrontierPolicy()
+    action = policy.act(None, info_for(view))
+    assert policy.done and policy.goal is None
+    np.testing.assert_allclose(action, view.action_for(view.pose.x_m, view.pose.y_m))
+
+
+# ---------------------------------------------------------------------- nearest frontier
+def test_nearest_frontier_is_path_nearest_not_euclid_nearest():
+    observed = np.full((40, 60), OCCUPIED, np.uint8)
+    observed[2:38, 2:58] = FREE
+    observed[0:29, 44:47] = OCCUPIED  # a wall from the top; the way round passes below row 29
+    observed[5:10, 58:60] = UNKNOWN  # frontier A (col 57): beyond the wall
+    observed[5:10, 0:2] = UNKNOWN  # frontier B (col 2): on the robot's side, farther in a straight line
+    robot = (6, 38)
+    view = make_view(observed, robot_rc=robot)
+    assert np.hypot(7 - robot[0], 57 - robot[1]) < np.hypot(7 - robot[0], 2 - robot[1])
+    field = path_cost_field_m(view.cost_weights, view.robot_cell, RES_M)
+    assert np.isfinite(field[7, 57]) and field[7, 57] > field[7, 2]
+    assert goal_cell(NearestFrontierPolicy(), view) == (7, 2)
+    # Without the wall the Euclid-nearest frontier is also the path-nearest one.
+    observed[0:29, 44:47] = FREE
+    observed[0:2, 44:47] = OCCUPIED
+    assert goal_cell(NearestFrontierPolicy(), make_view(observed, robot_rc=robot)) == (7, 57)
+
+
+def test_path_cost_field_matches_scikit_image_mcp_geometric():
+    from skimage.graph import MCP_Geometric
+
+    rng = np.random.default_rng(5)
+    weights = rng.uniform(1.0, 4.0, size=(50, 70)).astype(np.float32)
+    weights[rng.random((50, 70)) < 0.25] = np.inf
+    weights[20, 30] = 1.0
+    field = path_cost_field_m(weights, (20, 30), RES_M)
+    costs, _ = MCP_Geometric(np.where(np.isfinite(weights), weights, np.inf).astype(np.float64)).find_costs([(20, 30)])
+    reached = np.isfinite(field)
+    assert reached.sum() > 100
+    assert np.array_equal(reached, np.isfinite(costs))
+    np.testing.assert_allclose(field[reached], costs[reached] * RES_M, rtol=1e-9)
+    # Early stop: the targets get their exact cost, far cells stay unsettled.
+    targets = np.argwhere(reached)[:3]
+    partial = path_cost_field_m(weights, (20, 30), RES_M, targets)
+    np.testing.assert_allclose(partial[targets[:, 0], targets[:, 1]], field[targets[:, 0], targets[:, 1]])
+    assert np.isfinite(partial).sum() < reached.sum()
+
+
+# ---------------------------------------------------------------------- MapEx
+class FixedPredictor(Predictor):
+    """Predicts a fixed whole-map probability map, cut into the policy's tiles (row-major, ``window_cells`` side)."""
+
+    name = "fixed"
+
+    def __init__(self, global_map, window_cells=32):
+        h, w = global_map.shape
+        s = window_cells
+        padded = np.full((-(-h // s) * s, -(-w // s) * s), 0.5, np.float32)
+        padded[:h, :w] = global_map
+        self.tiles = np.stack([padded[r : r + s, c : c + s] for r in range(0, h, s) for c in range(0, w, s)])
+
+    def predict(self, windows):
+        out = self.tiles.copy()
+        out[windows[:, 0] > 0.5] = 0.0
+        out[windows[:, 2] > 0.5] = 1.0
+        return out
+
+
+def mapex_scene():
+    """A free corridor (walls above and below) with unknown space at both open ends, 2.5 m lidar."""
+    observed = np.full((32, 64), OCCUPIED, np.uint8)
+    observed[2:30, 2:62] = UNKNOWN
+    observed[11:21, 24:40] = OCCUPIED
+    observed[12:20, 24:40] = FREE  # frontiers: col 24 (left end) and col 39 (right end)
+    return make_view(observed, robot_rc=(16, 32), sensor_range_m=2.5)
+
+
+def test_mapex_prefers_the_frontier_facing_high_variance_unknown_space():
+    view = mapex_scene()
+    agree = np.full((32, 64), 0.5, np.float32)
+    right = agree.copy()
+    right[:, 58:62] = 0.2  # the members disagree only right of the right frontier (within its 2.5 m)
+    policy = MapExPolicy([FixedPredictor(agree), FixedPredictor(right)], MapExConfig(window_cells=32))
+    assert goal_cell(policy, view) == (16, 39)
+    assert policy.prediction.method == "ensemble"
+    np.testing.assert_allclose(policy.prediction.variance[5, 59], np.var([0.5, 0.2]), rtol=1e-5)
+    gains = policy.information_gains(view, policy.prediction, np.array([[16, 24], [16, 39]]))
+    assert gains[0] == 0 and gains[1] > 0
+    left = agree.copy()
+    left[:, 2:6] = 0.2  # mirrored: the left frontier wins although the right one is nearer
+    policy = MapExPolicy([FixedPredictor(agree), FixedPredictor(left)], MapExConfig(window_cells=32))
+    assert goal_cell(policy, view) == (16, 24)
+
+
+def test_mapex_rays_stop_at_predicted_obstacles():
+    view = mapex_scene()
+    agree = np.full((32, 64), 0.5, np.float32)
+    behind = agree.copy()
+    behind[:, 50:62] = 0.2
+    targets = np.array([[16, 39]])
+    policy = MapExPolicy([FixedPredictor(agree), FixedPredictor(behind)], MapExConfig(window_cells=32))
+    unblocked = policy.information_gains(view, policy.global_prediction(view), targets)[0]
+    agree[:, 45], behind[:, 45] = 0.95, 0.95  # both members predict a wall at col 45 (mean >= 0.8 blocks)
+    policy = MapExPolicy([FixedPredictor(agree), FixedPredictor(behind)], MapExConfig(window_cells=32))
+    blocked = policy.information_gains(view, policy.global_prediction(view), targets)[0]
+    assert unblocked > 0 and blocked == 0
+
+
+class DropoutNetPredictor(Predictor):
+    """A tiny torch model with dropout that predict() runs in eval mode (as a real wrapper would)."""
+
+    name = "dropout-net"
+
+    def __init__(self):
+        torch.manual_seed(0)
+        self.model = torch.nn.Sequential(torch.nn.Conv2d(3, 4, 3, padding=1), torch.nn.Dropout(0.5), torch.nn.Conv2d(4, 1, 1)).eval()
+
+    def predict(self, windows):
+        self.model.eval()
+        with torch.no_grad():
+            return torch.sigmoid(self.model(torch.from_numpy(windows)))[:, 0].numpy()
+
+
+def test_mapex_single_torch_predictor_uses_mc_dropout():
+    view = mapex_scene()
+    predictor = DropoutNetPredictor()
+    policy = MapExPolicy(predictor, MapExConfig(window_cells=32, mc_dropout_samples=4))
+    prediction = policy.global_prediction(view)
+    assert prediction.method == "mc_dropout"
+    assert prediction.variance[view.observed == UNKNOWN].max() > 1e-4
+    assert not any(m.training for m in predictor.model.modules())  # dropout is off again afterwards
+    windows = np.zeros((1, 3, 32, 32), np.float32)
+    windows[:, 1] = 1
+    np.testing.assert_array_equal(predictor(windows), predictor(windows))  # deterministic again
+
+
+# ---------------------------------------------------------------------- random, commitment, config
+def many_frontier_view():
+    """A free hall with 16 small unknown patches (each gives a ring of frontier cells)."""
+    observed = np.full((40, 80), OCCUPIED, np.uint8)
+    observed[2:38, 2:78] = FREE
+    for r in (10, 28):
+        for k in range(8):
+            c = 10 + 8 * k
+            observed[r - 1 : r + 2, c - 1 : c + 2] = UNKNOWN
+    return make_view(observed, robot_rc=(20, 40))
+
+
+def test_random_frontier_is_seeded():
+    view = many_frontier_view()
+
+    def sequence(seed):
+        policy = RandomFrontierPolicy()
+        policy.reset(seed)
+        out = []
+        for _ in range(6):
+            out.append(goal_cell(policy, view))
+            policy.act(None, info_for(view, goal_unreachable=True))  # drop it; the next act picks again
+            out.append(policy.goal.cell_rc)
+        return out
+
+    assert sequence(1) == sequence(1)
+    assert sequence(1) != sequence(2)
+    assert len(set(sequence(3))) > 3
+
+
+def test_goal_commitment_and_blacklist():
+    view = many_frontier_view()
+    policy = NearestFrontierPolicy()
+    first = goal_cell(policy, view)
+    for _ in range(5):
+        assert goal_cell(policy, view) == first  # committed
+    second = goal_cell(policy, view, goal_reached=True)
+    assert second != first  # the reached goal is blacklisted, another frontier is nearest now
+    third = goal_cell(policy, view, goal_unreachable=True)
+    assert third not in (first, second)
+    # A goal whose frontier vanished (its unknown patch got observed) is dropped, without blacklisting.
+    observed = view.observed.copy()
+    r, c = third
+    observed[r - 3 : r + 4, c - 3 : c + 4][observed[r - 3 : r + 4, c - 3 : c + 4] == UNKNOWN] = FREE
+    view2 = make_view(observed, robot_rc=(20, 40))
+    fourth = goal_cell(policy, view2)
+    assert fourth != third and len(policy._blacklist_m) == 2
+    # Blocked for max_blocked_steps steps in a row -> given up.
+    policy = NearestFrontierPolicy()
+    g = goal_cell(policy, view)
+    for _ in range(policy.config.max_blocked_steps - 1):
+        assert goal_cell(policy, view, blocked=True) == g
+    assert goal_cell(policy, view, blocked=True) != g
+    policy.reset(0)
+    assert policy.goal is None and not policy.done
+
+
+def test_every_policy_is_done_on_a_closed_explored_room_and_bad_configs_raise():
+    observed = np.full((20, 20), OCCUPIED, np.uint8)
+    observed[2:18, 2:18] = FREE
+    view = make_view(observed, robot_rc=(10, 10))
+    for name in ("nearest_frontier", "senseexpo_frontier", "mapex", "random_frontier"):
+        policy = make_policy(name, predictor=UniformPredictor(), **({"window_cells": 32} if name == "mapex" else {}))
+        policy.act(None, info_for(view))
+        assert policy.done, name
+    with pytest.raises(ConfigError, match="dbscan_eps_m"):
+        SenseExpoFrontierConfig(dbscan_eps_m=0)
+    with pytest.raises(ConfigError, match="obstacle_above"):
+        SenseExpoFrontierConfig(free_below=0.5, obstacle_above=0.4)
+    with pytest.raises(ConfigError, match="mc_dropout_samples"):
+        MapExConfig(mc_dropout_samples=1)
+    with pytest.raises(ConfigError, match="unknown policy"):
+        make_policy("greedy")
+    with pytest.raises(ConfigError, match="needs a predictor"):
+        make_policy("mapex")
+    with pytest.raises(ConfigError, match="bad config"):
+        make_policy("nearest_frontier", min_region_size=3)
+    with pytest.raises(ConfigError, match="planner_view"):
+        NearestFrontierPolicy().act(None, {})
