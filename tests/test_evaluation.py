@@ -4,17 +4,15 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from senseexpo_gym.evaluation import (
-    EpisodeKey, EpisodeRecord, EvaluationConfig, EvaluationResult, MapSpec, PolicySpec, collection_maps, evaluate,
+    EpisodeKey, EpisodeRecord, EvaluationConfig, EvaluationResult, PolicySpec, collection_maps, evaluate,
     procedural_maps,
 )
 from senseexpo_gym.evaluation.results import TRACE_COLUMNS, load_episode, save_episode, summarise

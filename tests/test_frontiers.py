@@ -59,6 +59,25 @@ def test_frontier_regions_sizes_and_centroids():
         frontier_regions(observed, min_size_cells=0)
 
 
+def test_frontier_regions_merge_nearby_fragments():
+    observed = np.full((20, 40), OCCUPIED, np.uint8)
+    observed[5:15, 2:38] = FREE
+    observed[4, 5:10] = UNKNOWN  # fragment A: frontier cells (5, 5..9)
+    observed[4, 13:16] = UNKNOWN  # fragment B: (5, 13..15), 4 cells from A
+    observed[4, 30:33] = UNKNOWN  # fragment C: far away
+    assert frontier_regions(observed, 1).count == 3
+    merged = frontier_regions(observed, 1, merge_radius_cells=2)
+    assert merged.count == 2
+    sizes = sorted(merged.sizes_cells.tolist())
+    assert sizes == [3, 8]
+    big = int(np.argmax(merged.sizes_cells))
+    np.testing.assert_allclose(merged.centroids_rc[big], [5.0, np.mean([5, 6, 7, 8, 9, 13, 14, 15])])
+    assert (merged.labels >= 0).sum() == 11 and np.array_equal(merged.labels >= 0, frontier_mask(observed))
+    assert frontier_regions(observed, 4, merge_radius_cells=2).count == 1
+    with pytest.raises(ConfigError):
+        frontier_regions(observed, 1, merge_radius_cells=-1)
+
+
 def test_bad_observed_maps_raise_library_errors():
     with pytest.raises(MapContentError, match="uint8"):
         frontier_mask(np.zeros((4, 4), np.int64))

@@ -47,7 +47,8 @@ def reference_trace(blocking: np.ndarray, row0: float, col0: float, directions: 
     Samples ``t = 0, step, 2 step, ..., max_t`` along each ray; where two consecutive samples
     differ in both row and column the ray crossed a corner region, and the cell it passed through
     in between is found from the exact crossing distances of the two boundaries (both side cells
-    at an exact tie, blocked if either blocks, neither visited). Off-map cells block.
+    at an exact tie, blocked if either blocks, neither visited). Off-map cells block. Samples are
+    processed in blocks along the ray so beams that already hit stop early.
 
     Returns ``(t, hit, end_cells, visited)``: entry distance in cells of the first blocking cell
     (an upper bound within ``step`` of the exact value, exact for corner side cells; ``max_t``
@@ -61,46 +62,63 @@ def reference_trace(blocking: np.ndarray, row0: float, col0: float, directions: 
     out_hit = np.zeros(n, dtype=bool)
     out_end = np.zeros((n, 2), dtype=np.int64)
     visited = np.zeros((h, w), dtype=bool)
-    chunk = 48
-    for s in range(0, n, chunk):
-        d_row = directions[s : s + chunk, 0:1]
-        d_col = directions[s : s + chunk, 1:2]
-        ri = np.floor(row0 + t_samples * d_row).astype(np.int64)
-        ci = np.floor(col0 + t_samples * d_col).astype(np.int64)
+    block = 256
+    active = np.arange(n)
+    for b0 in range(0, len(t_samples), block):
+        t = t_samples[b0 : b0 + block + 1]  # one sample of overlap with the next block
+        d_row = directions[active, 0:1]
+        d_col = directions[active, 1:2]
+        ri = np.floor(row0 + t * d_row).astype(np.int64)
+        ci = np.floor(col0 + t * d_col).astype(np.int64)
+        if len(t) == 1:  # the last sample alone: only its cell
+            ri, ci = np.concatenate([ri, ri], axis=1), np.concatenate([ci, ci], axis=1)
+            t = np.concatenate([t, t])
         diag = (ri[:, 1:] != ri[:, :-1]) & (ci[:, 1:] != ci[:, :-1])
         with np.errstate(divide="ignore", invalid="ignore"):
             t_c = (np.maximum(ci[:, 1:], ci[:, :-1]) - col0) / d_col
             t_r = (np.maximum(ri[:, 1:], ri[:, :-1]) - row0) / d_row
-        side_c = diag & (t_c <= t_r)  # column boundary first: passes through (r_k, c_k+1)
-        side_r = diag & (t_r <= t_c)  # row boundary first: passes through (r_k+1, c_k)
-        tie = diag & (t_c == t_r)
-        m = ri.shape[0]
-        k = ri.shape[1]
-        # slots per gap: sample k, column-side cell, row-side cell; then the last sample
-        slot_r = np.empty((m, 3 * k - 2), dtype=np.int64)
+        m, k = ri.shape
+        # slots per gap: sample j, column-side cell, row-side cell; the overlap sample is left to the next block
+        slot_r = np.empty((m, 3 * (k - 1)), dtype=np.int64)
         slot_c = np.empty_like(slot_r)
-        slot_t = np.empty((m, 3 * k - 2))
-        slot_valid = np.ones((m, 3 * k - 2), dtype=bool)
-        slot_tie = np.zeros((m, 3 * k - 2), dtype=bool)
-        slot_r[:, 0::3], slot_c[:, 0::3], slot_t[:, 0::3] = ri, ci, t_samples
+        slot_t = np.empty(slot_r.shape)
+        slot_valid = np.ones(slot_r.shape, dtype=bool)
+        slot_tie = np.zeros(slot_r.shape, dtype=bool)
+        slot_r[:, 0::3], slot_c[:, 0::3], slot_t[:, 0::3] = ri[:, :-1], ci[:, :-1], t[:-1]
         slot_r[:, 1::3], slot_c[:, 1::3], slot_t[:, 1::3] = ri[:, :-1], ci[:, 1:], np.minimum(t_c, t_r)
         slot_r[:, 2::3], slot_c[:, 2::3], slot_t[:, 2::3] = ri[:, 1:], ci[:, :-1], np.minimum(t_c, t_r)
-        slot_valid[:, 1::3], slot_valid[:, 2::3] = side_c, side_r
-        slot_tie[:, 1::3], slot_tie[:, 2::3] = tie, tie
+        slot_valid[:, 1::3] = diag & (t_c <= t_r)  # column boundary first: passes through (r_j, c_j+1)
+        slot_valid[:, 2::3] = diag & (t_r <= t_c)  # row boundary first: passes through (r_j+1, c_j)
+        slot_tie[:, 1::3] = slot_tie[:, 2::3] = diag & (t_c == t_r)
+        last_block = b0 + block + 1 >= len(t_samples)
+        if last_block:  # append the final sample (t = max_t) as a slot of its own
+            slot_r = np.concatenate([slot_r, ri[:, -1:]], axis=1)
+            slot_c = np.concatenate([slot_c, ci[:, -1:]], axis=1)
+            slot_t = np.concatenate([slot_t, np.full((m, 1), t[-1])], axis=1)
+            slot_valid = np.concatenate([slot_valid, np.ones((m, 1), dtype=bool)], axis=1)
+            slot_tie = np.concatenate([slot_tie, np.zeros((m, 1), dtype=bool)], axis=1)
         on_map = (slot_r >= 0) & (slot_r < h) & (slot_c >= 0) & (slot_c < w)
-        blocked = slot_valid & ~on_map
-        blocked[on_map] |= blocking[slot_r[on_map], slot_c[on_map]]
+        blocked = ~on_map
+        blocked[on_map] = blocking[slot_r[on_map], slot_c[on_map]]
         blocked &= slot_valid
         any_hit = blocked.any(axis=1)
-        first = np.where(any_hit, blocked.argmax(axis=1), slot_r.shape[1])
+        width = slot_r.shape[1]
+        first = np.where(any_hit, blocked.argmax(axis=1), width)
         rows = np.arange(m)
-        last = np.minimum(first, slot_r.shape[1] - 1)
-        out_hit[s : s + m] = any_hit
-        out_t[s : s + m] = np.where(any_hit, slot_t[rows, last], max_t)
-        out_end[s : s + m, 0] = slot_r[rows, last]
-        out_end[s : s + m, 1] = slot_c[rows, last]
-        before = (np.arange(slot_r.shape[1])[None, :] < first[:, None]) & slot_valid & ~slot_tie
+        last = np.minimum(first, width - 1)
+        before = (np.arange(width)[None, :] < first[:, None]) & slot_valid & ~slot_tie
         visited[slot_r[before], slot_c[before]] = True
+        done = active[any_hit]
+        out_hit[done] = True
+        out_t[done] = slot_t[rows[any_hit], last[any_hit]]
+        out_end[done, 0] = slot_r[rows[any_hit], last[any_hit]]
+        out_end[done, 1] = slot_c[rows[any_hit], last[any_hit]]
+        if last_block:
+            out_end[active[~any_hit], 0] = ri[~any_hit, -1]
+            out_end[active[~any_hit], 1] = ci[~any_hit, -1]
+        active = active[~any_hit]
+        if len(active) == 0:
+            break
     return out_t, out_hit, out_end, visited
 
 
@@ -206,7 +224,7 @@ def test_unknown_ground_truth_cells_and_the_map_edge_block() -> None:
 
 # ---------------------------------------------------------------------- exactness on real maps
 def test_ranges_match_the_brute_force_reference_on_real_floors(kth_grids: list[OccupancyGrid]) -> None:
-    """>= 200 random free poses over four KTH floors, 24 random beams of each 720-beam scan checked.
+    """>= 200 random free poses over four KTH floors, 60 random beams of each 720-beam scan checked.
 
     Tolerance: the reference reports the first *sample* inside the blocking cell, so it lies in
     [exact, exact + 1/50 cell) (0.002 m at 0.1 m/cell); corner side cells are exact. The end cells
@@ -221,7 +239,7 @@ def test_ranges_match_the_brute_force_reference_on_real_floors(kth_grids: list[O
         max_t = lidar_config.max_range_m / grid.resolution_m
         for pose in random_free_poses(grid, 50, rng):
             scan = lidar.scan(pose, rng)
-            beams = rng.choice(lidar_config.num_beams, size=24, replace=False)
+            beams = rng.choice(lidar_config.num_beams, size=60, replace=False)
             row0, col0 = lidar_start_rc(grid, pose)
             t_ref, hit_ref, end_ref, _ = reference_trace(blocking, row0, col0, scan.directions[beams], max_t)
             t_dda = scan.ranges_m[beams] / grid.resolution_m
@@ -231,7 +249,7 @@ def test_ranges_match_the_brute_force_reference_on_real_floors(kth_grids: list[O
             assert diff.min() >= -1e-9 and diff.max() < REFERENCE_STEP_CELLS + 1e-9, (pose, diff.min(), diff.max())
             checked += len(beams)
             hits += int(hit_ref.sum())
-    assert checked >= 200 * 24 and hits > checked // 2
+    assert checked >= 200 * 60 and hits > checked // 2
 
 
 def test_ranges_are_symmetric_along_a_beam_on_a_real_floor(kth_grids: list[OccupancyGrid]) -> None:
@@ -295,7 +313,7 @@ def test_no_beam_passes_through_one_cell_thick_walls_at_any_angle() -> None:
     n_aimed = 0
     for angle, mirrored in _cases():
         cells = _line_wall_grid(size, angle, mirrored)
-        grid = OccupancyGrid(cells, 0.1)
+        grid = OccupancyGrid(cells, 0.125)  # a binary fraction: cell corners map to exact world points and back
         count, labels = cv2.connectedComponents((cells == FREE).astype(np.uint8), connectivity=4)
         assert count == 3, f"wall at {angle} deg must split the grid into two 4-connected regions"
         corners = _diagonal_corner_points(cells)
@@ -307,10 +325,11 @@ def test_no_beam_passes_through_one_cell_thick_walls_at_any_angle() -> None:
             picks = side_cells[rng.choice(len(side_cells), size=min(4, len(side_cells)), replace=False)]
             starts = [(r + rng.random(), c + rng.random()) for r, c in picks]
             starts += [(r + 0.5, c + 0.5) for r, c in picks[:2]] + [(float(r), float(c)) for r, c in picks[2:]]
-            for row0, col0 in starts:
+            for start in starts:
+                pose = Pose(*grid.cell_to_world(*start), rng.uniform(-math.pi, math.pi))
+                row0, col0 = grid.world_to_cell(pose.x_m, pose.y_m)
                 if labels[int(math.floor(row0)), int(math.floor(col0))] != side:
                     continue
-                pose = Pose(*grid.cell_to_world(row0, col0), rng.uniform(-math.pi, math.pi))
                 _assert_stays_on_side(lidars[0].scan(pose, rng), grid, labels, side, row0, col0)
                 for pr, pc in corners[:: max(1, len(corners) // 12)]:
                     heading = math.atan2(-(pr - row0), pc - col0)
@@ -340,35 +359,45 @@ def _assert_stays_on_side(scan: LidarScan, grid: OccupancyGrid, labels: np.ndarr
 
 
 # ---------------------------------------------------------------------- exact corner crossings
-def _exact_diagonal_heading() -> float:
-    """A heading near -pi/4 whose cosine equals minus its sine in floating point (so d_row == d_col)."""
-    h = -math.pi / 4
-    for _ in range(200):
-        if math.cos(h) == -math.sin(h):
-            return h
-        h = math.nextafter(h, 0.0 if math.cos(h) < -math.sin(h) else -math.pi)
-    pytest.fail("no exactly diagonal heading found")
-
-
-@pytest.mark.parametrize(("blocked", "expected_end"), [("col", (5, 6)), ("row", (6, 5)), ("both", (5, 6)), ("none", (9, 9))])
+@pytest.mark.parametrize(
+    ("blocked", "expected_end"),
+    [("col", (5, 6)), ("row", (6, 5)), ("both", (5, 6)), ("none", (6, 6))],
+)
 def test_exact_corner_crossing_is_blocked_if_either_side_cell_blocks(blocked: str, expected_end: tuple[int, int]) -> None:
-    """From the centre of cell (5, 5) heading down-right exactly through the corner (6, 6)."""
-    heading = _exact_diagonal_heading()
+    """A ray from cell (5, 5) through the corner point (6, 6) with an exact floating-point tie.
+
+    Exact ties need hand-made numbers, so this drives the kernel directly: with heading 0 a
+    beam's direction is exactly ``(-offset_sin, offset_cos)``; choosing it as twice the distances
+    to the two boundaries makes both crossing distances exactly 0.5.
+    """
+    from senseexpo_gym.sensors import _raycast
+
+    row0, col0 = 5.6, 5.7
+    to_col_boundary, to_row_boundary = 6 - col0, 6 - row0  # exact (Sterbenz)
+    d_row, d_col = 2 * to_row_boundary, 2 * to_col_boundary
+    assert to_col_boundary / d_col == to_row_boundary / d_row == 0.5
     cells = np.zeros((12, 12), dtype=np.uint8)
-    cells[9, 9] = OCCUPIED  # further along the diagonal
+    cells[6, 6] = OCCUPIED  # the diagonal cell
     if blocked in ("col", "both"):
         cells[5, 6] = OCCUPIED
     if blocked in ("row", "both"):
         cells[6, 5] = OCCUPIED
-    grid = OccupancyGrid(cells, 0.1)
-    lidar = Lidar(LidarConfig(num_beams=1, fov_rad=0.1), grid)
-    scan = lidar.scan(Pose(*grid.cell_to_world(5.5, 5.5), heading), np.random.default_rng(0))
-    d_row, d_col = scan.directions[0]
-    assert (6 - 5.5) / d_col == (6 - 5.5) / d_row, "precondition: an exact tie in floating point"
-    assert scan.hits[0]
-    assert tuple(scan.end_cells_rc[0]) == expected_end
-    expected_t = 0.5 / d_col if blocked != "none" else 0.5 / d_col + 3 / d_col
-    assert scan.ranges_m[0] / 0.1 == pytest.approx(expected_t, abs=1e-9)
+    blocking = _raycast.padded_blocking_mask(cells)
+    out = (np.empty(1), np.empty((1, 2)), np.empty(1), np.empty(1, dtype=bool), np.empty((1, 2), dtype=np.int64))
+    offsets = np.array([math.atan2(-d_row, d_col)])
+    _raycast.cast_beams(blocking, row0, col0, 0.0, offsets, np.array([d_col]), np.array([-d_row]), 100.0, 0.1, 10.0,
+                        np.zeros(1, dtype=bool), *out)
+    angles, directions, ranges_m, hits, end_rc = out
+    np.testing.assert_array_equal(directions[0], [d_row, d_col])
+    assert hits[0] and tuple(end_rc[0]) == expected_end
+    assert ranges_m[0] == pytest.approx(0.5 * 0.1, abs=1e-15)
+    # the belief replay walks the same cells: side cells touched only at the corner stay unknown
+    observed = np.ones((12, 12), dtype=np.uint8)
+    predicted = np.full((12, 12), 0.5, dtype=np.float32)
+    _raycast.mark_beams(observed, predicted, np.zeros((12, 12), dtype=bool), row0, col0, directions, 100.0, hits, end_rc,
+                        np.zeros(1, dtype=bool), 0.1, _raycast.new_stats())
+    assert observed[5, 5] == FREE and observed[expected_end] == OCCUPIED
+    assert (observed == UNKNOWN).sum() == 144 - 2
 
 
 # ---------------------------------------------------------------------- noise, dropout, determinism

@@ -1,12 +1,17 @@
-"""Bad input to the map loaders: each raises a library error naming the file and the problem; fuzzed real files never crash."""
+"""Bad input to the map loaders: each raises a library error naming the file and the problem; fuzzed real files never crash.
+
+The fuzzers corrupt real files (truncation, bit flips aimed mostly at headers, overwritten
+or random bytes) with hypothesis; set ``SENSEEXPO_FUZZ_EXAMPLES`` (default 200 per target)
+higher for a longer session.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
 import pickle
-import tempfile
 from pathlib import Path
 
 import cv2
@@ -15,12 +20,15 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from senseexpo_gym.core.grid import OCCUPIED, OccupancyGrid
+from senseexpo_gym.core.grid import OccupancyGrid
 from senseexpo_gym.errors import MapContentError, MapFormatError, MapNotFoundError, SenseExpoError, StartPoseError
 from senseexpo_gym.loaders import load_map, save_map
 
 FUZZ_SETTINGS = settings(
-    max_examples=int(os.environ.get("SENSEEXPO_FUZZ_EXAMPLES", "80")),  # raise it for a longer fuzzing session deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large]
+    max_examples=int(os.environ.get("SENSEEXPO_FUZZ_EXAMPLES", "200")),
+    deadline=None,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
 )
 MRPB_YAML = "mrpb/5cm/narrow_graph/map.yaml"
 HOUSEEXPO_PNG = "houseexpo/png_100px_per_m/06a0e96d04560015cb2062975f94cac4.png"
@@ -38,24 +46,15 @@ def ros_map_copy(data_root: Path, folder: Path, yaml_text: str | None = None) ->
     return folder / "map.yaml"
 
 
+@contextlib.contextmanager
 def raises_naming(error_type, path: Path, *fragments: str):
     """pytest.raises for a library error whose message names the file and every fragment of the problem."""
-
-    class _Check:
-        def __enter__(self):
-            self.context = pytest.raises(error_type)
-            self.info = self.context.__enter__()
-            return self.info
-
-        def __exit__(self, *exc):
-            suppressed = self.context.__exit__(*exc)
-            message = str(self.info.value)
-            assert path.name in message, f"{message!r} does not name {path.name}"
-            for fragment in fragments:
-                assert fragment in message, f"{message!r} does not say {fragment!r}"
-            return suppressed
-
-    return _Check()
+    with pytest.raises(error_type) as info:
+        yield info
+    message = str(info.value)
+    assert path.name in message, f"{message!r} does not name {path.name}"
+    for fragment in fragments:
+        assert fragment in message, f"{message!r} does not say {fragment!r}"
 
 
 # ---------------------------------------------------------------------- files that are missing or of no known kind
@@ -151,7 +150,7 @@ def test_bad_grid_archives(tmp_path):
     with raises_naming(MapContentError, tmp_path / "nocover.npz", "coverage region is empty"):
         load_map(tmp_path / "nocover.npz")
     np.savez(tmp_path / "badres.npz", **dict(fields, resolution_m=np.float64(-1.0)))
-    with raises_naming(SenseExpoError, tmp_path / "badres.npz", "resolution"):
+    with raises_naming(MapFormatError, tmp_path / "badres.npz", "resolution_m must be a positive float"):
         load_map(tmp_path / "badres.npz")
     np.save(tmp_path / "single.npy", np.zeros((2, 2)))
     (tmp_path / "single.npz").write_bytes((tmp_path / "single.npy").read_bytes())
@@ -328,7 +327,8 @@ def fuzz_dir(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def real_bytes(data_root) -> dict[str, bytes]:
+def real_bytes(data_root, fuzz_dir) -> dict[str, bytes]:
+    """The real files the fuzzers corrupt (NPY and NPZ written from the 5 cm narrow_graph map)."""
     grid = load_map(data_root / MRPB_YAML, resolution_m=None)
     npy = io.BytesIO()
     np.save(npy, grid.cells)
@@ -340,7 +340,7 @@ def real_bytes(data_root) -> dict[str, bytes]:
         "pgm": (data_root / MRPB_YAML).with_name("map.pgm").read_bytes(),
         "config": (data_root / MRPB_CONFIG).read_bytes(),
         "npy": npy.getvalue(),
-        "npz": save_map(grid, Path(tempfile.mkdtemp()) / "grid.npz").read_bytes(),
+        "npz": save_map(grid, fuzz_dir / "source.npz").read_bytes(),
     }
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import functools
 import json
 import math
-import os
 import shutil
 from pathlib import Path
 
@@ -21,6 +20,7 @@ from senseexpo_gym.loaders import (
     kth_xml_training_floors,
     list_collection,
     load_collection,
+    load_collection_map,
     load_map,
     save_map,
 )
@@ -35,15 +35,18 @@ MRPB_OPEN_WORLDS = {"maze", "narrow_graph", "office01add", "room02"}  # free out
 MRPB_START_COUNTS = {"maze": 3, "narrow_graph": 3, "office01add": 3, "room02": 3, "track": 1}
 
 
-def _twin_options(path: Path) -> dict:
-    """The start poses a 5 cm MRPB map borrows from its 10 cm twin (as load_collection does)."""
-    twin = path.parents[2] / "10cm" / path.parent.name / "config.txt"
-    return {"start_poses_file": twin} if "5cm" in path.parts and twin.is_file() else {}
+def load_real(path: Path, resolution_m: float | None = 0.1, **options) -> OccupancyGrid:
+    """Load a real map with its collection's options (``<root>/mrpb/<res>/<name>/map.yaml`` or ``<root>/houseexpo/<kind>/<file>``)."""
+    if "mrpb" in path.parts:
+        name, root = ("mrpb-5cm" if "5cm" in path.parts else "mrpb"), path.parents[3]
+    else:
+        name, root = ("houseexpo" if path.suffix == ".png" else "houseexpo-json"), path.parents[2]
+    return load_collection_map(name, path, root, resolution_m, **options)
 
 
 @functools.lru_cache(maxsize=None)
 def load_cached(path: Path, resolution_m: float | None = 0.1) -> OccupancyGrid:
-    return load_map(path, resolution_m=resolution_m, **_twin_options(path))
+    return load_real(path, resolution_m)
 
 
 # ---------------------------------------------------------------------- collections and data root
@@ -77,15 +80,13 @@ def test_data_root_argument_env_var_and_missing(data_root, monkeypatch, tmp_path
     with pytest.raises(MapNotFoundError, match="SENSEEXPO_DATA"):
         map_collections.data_root()
     monkeypatch.delenv("SENSEEXPO_DATA")
-    monkeypatch.chdir(tmp_path)
+    (tmp_path / "work").mkdir()
+    monkeypatch.chdir(tmp_path / "work")
     monkeypatch.setattr(map_collections, "_REPO_ROOT", tmp_path / "repo")
     with pytest.raises(MapNotFoundError, match="set SENSEEXPO_DATA"):
         map_collections.data_root()
-    (tmp_path.parent / "shared" / "maps").mkdir(parents=True, exist_ok=True)
-    try:
-        assert map_collections.data_root() == (tmp_path.parent / "shared" / "maps").resolve()
-    finally:
-        shutil.rmtree(tmp_path.parent / "shared")
+    (tmp_path / "shared" / "maps").mkdir(parents=True)  # ../shared/maps from the current directory
+    assert map_collections.data_root() == (tmp_path / "shared" / "maps").resolve()
     with pytest.raises(MapNotFoundError, match="not a folder"):
         map_collections.data_root(tmp_path / "missing")
     with pytest.raises(ConfigError, match="unknown map collection"):
@@ -196,7 +197,7 @@ def test_every_mrpb_start_pose_lies_on_a_free_cell_in_coverage(data_root, collec
         for pose in start_poses(grid):
             r, c = grid.cell_of(pose.x_m, pose.y_m)
             assert grid.cells[r, c] == FREE and grid.coverage[r, c], (path, pose)
-            grid.validate_pose(pose, clearance_m=0.1)
+            grid.validate_pose(pose, clearance_m=0.3)  # measured: every pose has >= 0.4 m
     expected = dict(MRPB_START_COUNTS, **({"empty_world": 0} if collection == "mrpb-5cm" else {}))
     assert counts == expected
 
@@ -211,7 +212,7 @@ def test_mrpb_exterior_is_open_but_coverage_stays_inside_the_walls_box(data_root
         assert reaches_border == (grid.name in MRPB_OPEN_WORLDS), path
         assert not (grid.coverage & ~walls_bounding_box(grid.cells)).any()
         assert not (grid.coverage[[0, -1], :].any() or grid.coverage[:, [0, -1]].any()), path
-        closed = load_map(path, exterior="unknown", **_twin_options(path))
+        closed = load_real(path, exterior="unknown")
         assert not (closed.coverage & ~grid.coverage).any()  # at 5 cm the box edge may close a few more 0.1 m cells
         assert closed.coverage_area_m2 == pytest.approx(grid.coverage_area_m2, rel=0.01)
         assert not (closed.free_mask & ~walls_bounding_box(closed.cells)).any()
@@ -234,6 +235,8 @@ def test_mrpb_5cm_maps_share_the_10cm_world_frame(data_root):
     assert load_map(data_root / "mrpb/5cm/room02/map.yaml").start_poses == ()  # no config.txt beside it
     room02 = next(g for g in load_collection("mrpb-5cm", data_root) if g.name == "room02")
     assert room02.start_poses == read_mrpb_start_poses(data_root / "mrpb/10cm/room02/config.txt")
+    one = load_collection_map("mrpb-5cm", data_root / "mrpb/5cm/room02/map.yaml", data_root)
+    assert one.start_poses == room02.start_poses
 
 
 def test_read_mrpb_start_poses_parses_config_txt(data_root):
@@ -244,7 +247,7 @@ def test_read_mrpb_start_poses_parses_config_txt(data_root):
 def native_map(path: Path, collection: str) -> OccupancyGrid:
     """The map at its own resolution; for the 70 HouseExpo PNGs only the cells (the rule of the loader, checked above), to save time."""
     if collection != "houseexpo":
-        return load_map(path, resolution_m=None, **_twin_options(path))
+        return load_real(path, resolution_m=None)
     inside = np.flipud(cv2.imread(str(path), cv2.IMREAD_GRAYSCALE) >= 128)
     return OccupancyGrid(cells_from_inside_mask(inside, 10.0), resolution_m=0.01)
 

@@ -265,7 +265,7 @@ def make_navigator(grid: OccupancyGrid, **config) -> Navigator:
 
 
 def test_ten_thousand_random_goal_steps_stay_clear_reach_what_is_reachable_and_replan_only_per_goal(floors):
-    total_steps = 0
+    total_steps = total_unreachable = 0
     for floor_id, steps_here in zip(FLOORS, (3000, 3500, 3500)):
         grid = floors[floor_id]
         navigator = make_navigator(grid)
@@ -320,7 +320,9 @@ def test_ten_thousand_random_goal_steps_stay_clear_reach_what_is_reachable_and_r
         a, b = trace_pieces(recorder.traces)
         assert disk_clearance_m(grid, a, b).min() >= RADIUS_M
         total_steps += steps
+        total_unreachable += unreachable
     assert total_steps >= 10_000
+    assert total_unreachable >= 3  # goals in rooms the inflated map does not connect were tried too
 
 
 def test_the_same_goal_sent_every_step_keeps_the_path(floors):

@@ -13,7 +13,6 @@ from senseexpo_gym.errors import ConfigError, MapNotFoundError, PredictorError
 from senseexpo_gym.predictors.base import check_prediction
 from senseexpo_gym.predictors.checkpoint import load_checkpoint, load_weights_into, save_checkpoint
 from senseexpo_gym.predictors.nets import (
-    DiscriminatorConfig,
     LamaConfig,
     LamaGenerator,
     PatchDiscriminator,
@@ -28,6 +27,15 @@ from senseexpo_gym.predictors.registry import make_predictor
 from senseexpo_gym.predictors.torch_predictor import TorchPredictor, export_onnx
 
 torch.manual_seed(0)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_torch_thread():
+    """One intra-op thread for this module: on the shared 2-core machine, 2 OpenMP threads collapse under load."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
 
 # Paper Table I sizes (LaMa: 27.0M LaMa-Fourier, 51.0M Big LaMa; "S" has no paper figure).
 PAPER_PARAMETERS = {
@@ -93,6 +101,13 @@ def test_unknown_size_and_bad_config_values_raise_config_error():
         UNetConfig(depth=0)
     with pytest.raises(ConfigError, match="unknown config field"):
         UNetConfig.from_dict({"base_width": 8, "colour": "red"})
+    with pytest.raises(ConfigError, match=r"base_width = '12': must be of type int"):
+        UNetConfig(base_width="12")
+    with pytest.raises(ConfigError, match="encoder_widths"):
+        SenseExpoNetConfig(encoder_widths=(12.5, 24))
+    with pytest.raises(ConfigError, match="use_ffc"):
+        SenseExpoNetConfig(use_ffc="no")
+    assert SenseExpoNetConfig.from_dict(SenseExpoNetConfig.for_size("M").to_dict()) == SenseExpoNetConfig.for_size("M")
 
 
 # --------------------------------------------------------------------------- forward passes
@@ -198,6 +213,37 @@ def test_only_the_global_modules_link_distant_parts_of_the_window(name):
     else:
         assert context.shape == (1, model.config.embed_dim, 16, 16)
         assert (changed_context - context)[0, :, -1, -1].abs().max().item() > 1e-4
+
+
+def test_dropout_half_follows_the_three_deepest_decoder_blocks_and_is_off_in_eval():
+    model = SenseExpoNet()
+    dropouts = [block.dropout for block in model.backbone.decoder]
+    assert [isinstance(d, torch.nn.Dropout) and d.p == 0.5 for d in dropouts] == [True, True, True, False]
+    x = torch.rand(1, 3, 64, 64)
+    model.train()
+    with torch.no_grad():
+        assert not torch.equal(model(x), model(x))
+    model.eval()
+    with torch.no_grad():
+        assert torch.equal(model(x), model(x))
+
+
+@pytest.mark.parametrize("flags", list(ABLATIONS.values()), ids=list(ABLATIONS))
+def test_one_adversarial_training_step_reaches_every_parameter(flags):
+    """What a training loop does: BCE-with-logits + masked adversarial loss; every generator tensor gets a gradient."""
+    torch.manual_seed(0)
+    generator, disc = SenseExpoNet(SenseExpoNetConfig.for_size("S", **flags)), PatchDiscriminator()
+    windows = torch.nn.functional.one_hot(torch.randint(0, 3, (2, 64, 64)), 3).permute(0, 3, 1, 2).float()
+    labels = (torch.rand(2, 1, 64, 64) > 0.7).float()
+    logits = generator(windows)
+    fake_logits = disc(windows, torch.sigmoid(logits))
+    unknown = torch.nn.functional.max_pool2d(windows[:, 1:2], disc.output_stride)  # mask at patch resolution
+    adversarial = (torch.nn.functional.binary_cross_entropy_with_logits(fake_logits, torch.ones_like(fake_logits), reduction="none") * unknown).mean()
+    loss = torch.nn.functional.binary_cross_entropy_with_logits(logits, labels) + 0.1 * adversarial
+    loss.backward()
+    without_gradient = [name for name, p in generator.named_parameters() if p.grad is None or not torch.any(p.grad != 0)]
+    assert not without_gradient
+    assert all(torch.isfinite(p.grad).all() for p in generator.parameters())
 
 
 # --------------------------------------------------------------------------- checkpoints
@@ -351,7 +397,7 @@ def test_onnx_export_matches_eager_or_says_what_to_install(tmp_path, monkeypatch
         from senseexpo_gym.predictors.torch_predictor import OnnxRuntimePredictor
 
         path = export_onnx(model, tmp_path / "senseexpo.onnx", window_cells=64)
-        runtime = OnnxRuntimePredictor(path, num_threads=1)
+        runtime = OnnxRuntimePredictor(path, num_threads=1, allow_spinning=False)
         np.testing.assert_allclose(runtime(windows), TorchPredictor(model)(windows), atol=1e-5)
         with pytest.raises(PredictorError, match="exported for 64x64"):
             runtime(np.zeros((1, 3, 32, 32), np.float32))

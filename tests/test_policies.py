@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import torch
 
-from senseexpo_gym.core.frontiers import frontier_mask
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, Pose
 from senseexpo_gym.core.planner_view import PlannerView
 from senseexpo_gym.errors import ConfigError
@@ -14,7 +13,7 @@ from senseexpo_gym.policies import (
     MapExConfig, MapExPolicy, NearestFrontierPolicy, RandomFrontierPolicy, SenseExpoFrontierConfig,
     SenseExpoFrontierPolicy, make_policy,
 )
-from senseexpo_gym.policies.path_costs import path_cost_field_m, reachable_mask
+from senseexpo_gym.policies.path_costs import best_gain_per_cost, path_cost_field_m, path_costs_to_m, reachable_mask
 from senseexpo_gym.predictors.base import Predictor
 from senseexpo_gym.predictors.heuristic import UniformPredictor
 from senseexpo_gym.robot.costmap import InflatedCostMap
@@ -190,12 +189,31 @@ def test_path_cost_field_matches_scikit_image_mcp_geometric():
     reached = np.isfinite(field)
     assert reached.sum() > 100
     assert np.array_equal(reached, np.isfinite(costs))
-    np.testing.assert_allclose(field[reached], costs[reached] * RES_M, rtol=1e-9)
+    np.testing.assert_allclose(field[reached], costs[reached] * RES_M, rtol=1e-6)  # float32 weights
     # Early stop: the targets get their exact cost, far cells stay unsettled.
     targets = np.argwhere(reached)[:3]
     partial = path_cost_field_m(weights, (20, 30), RES_M, targets)
     np.testing.assert_allclose(partial[targets[:, 0], targets[:, 1]], field[targets[:, 0], targets[:, 1]])
     assert np.isfinite(partial).sum() < reached.sum()
+
+
+def test_best_gain_per_cost_equals_brute_force():
+    rng = np.random.default_rng(11)
+    for trial in range(20):
+        weights = rng.uniform(1.0, 3.0, size=(40, 50)).astype(np.float32)
+        weights[rng.random((40, 50)) < 0.2] = np.inf
+        weights[20, 25] = 1.0
+        targets = rng.integers(0, [40, 50], size=(12, 2))
+        gains = rng.uniform(0.0, 5.0, size=12) * (rng.random(12) < 0.8)
+        costs = path_costs_to_m(weights, (20, 25), RES_M, targets)
+        scores = np.where(np.isfinite(costs), gains / np.maximum(costs, 0.5), -np.inf)
+        found = best_gain_per_cost(weights, (20, 25), RES_M, targets, gains, 0.5)
+        if not np.isfinite(scores).any():
+            assert found is None
+            continue
+        index, cost_m, score = found
+        assert score == pytest.approx(scores.max())
+        assert cost_m == pytest.approx(costs[index]) and scores[index] == pytest.approx(scores.max())
 
 
 # ---------------------------------------------------------------------- MapEx
@@ -242,6 +260,24 @@ def test_mapex_prefers_the_frontier_facing_high_variance_unknown_space():
     left[:, 2:6] = 0.2  # mirrored: the left frontier wins although the right one is nearer
     policy = MapExPolicy([FixedPredictor(agree), FixedPredictor(left)], MapExConfig(window_cells=32))
     assert goal_cell(policy, view) == (16, 24)
+
+
+def test_mapex_selection_equals_brute_force_gain_per_path_cost():
+    view = many_frontier_view()
+    from senseexpo_gym.policies.base import region_goal_cells
+
+    targets = np.array([cell for cell, _ in region_goal_cells(view, reachable_mask(view.cost_weights, view.robot_cell), 3)])
+    assert len(targets) == 16
+    rng = np.random.default_rng(2)
+    for trial in range(5):
+        members = [FixedPredictor(rng.uniform(0.0, 0.7, size=(40, 80)).astype(np.float32)) for _ in range(3)]
+        policy = MapExPolicy(members, MapExConfig(window_cells=32, sensor_range_m=1.0 + trial, min_distance_m=0.5))
+        prediction = policy.global_prediction(view)
+        gains = policy.information_gains(view, prediction, targets)
+        costs = path_costs_to_m(view.cost_weights, view.robot_cell, RES_M, targets)
+        scores = gains / np.maximum(costs, 0.5)
+        index, score = policy.best_target(view, prediction, targets)
+        assert score == pytest.approx(scores.max()) and scores[index] == pytest.approx(scores.max())
 
 
 def test_mapex_rays_stop_at_predicted_obstacles():

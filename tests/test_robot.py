@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -23,19 +25,48 @@ def load_floor(data_root: Path, floor_id: str) -> OccupancyGrid:
     return load_map(data_root / "kth" / "grids" / floor_id, resolution_m=0.1)
 
 
-def disk_clearance_m(grid: OccupancyGrid, p0_xy: np.ndarray, p1_xy: np.ndarray, chunk: int = 2000) -> np.ndarray:
-    """Exact distance from each straight segment p0[i] -> p1[i] to the nearest blocked cell square (non-FREE or off the map).
+def disk_clearance_m(
+    grid: OccupancyGrid, p0_xy: np.ndarray, p1_xy: np.ndarray, exact_below_m: float = 0.5, chunk: int = 2000
+) -> np.ndarray:
+    """Distance from each straight segment p0[i] -> p1[i] to the nearest blocked cell square (non-FREE or off the map).
 
-    Independent of pymunk: for every cell square near the segment, the distance between a
-    segment and an axis-aligned square is 0 when they intersect (slab test), otherwise the
-    minimum over the segment's end points to the square and the square's corners to the
-    segment. A swept disk of radius r overlaps a blocked cell iff this is < r.
+    Exact (independent of pymunk) wherever it is below ``exact_below_m``: for every cell
+    square near the segment, the distance between a segment and an axis-aligned square is
+    0 when they intersect (slab test), otherwise the minimum over the segment's end points
+    to the square and the square's corners to the segment. Segments that a distance
+    transform proves farther than ``exact_below_m`` get that (smaller) lower bound instead.
+    A swept disk of radius r overlaps a blocked cell iff the exact value is < r.
     """
     p0_xy = np.atleast_2d(np.asarray(p0_xy, dtype=float))
     p1_xy = np.atleast_2d(np.asarray(p1_xy, dtype=float))
-    return np.concatenate(
-        [_disk_clearance_chunk(grid, p0_xy[i : i + chunk], p1_xy[i : i + chunk]) for i in range(0, len(p0_xy), chunk)]
-    )
+    bound = _clearance_lower_bound_m(grid, p0_xy, p1_xy)
+    result = bound.copy()
+    near = np.nonzero(bound < exact_below_m)[0]
+    for i in range(0, len(near), chunk):
+        index = near[i : i + chunk]
+        result[index] = _disk_clearance_chunk(grid, p0_xy[index], p1_xy[index])
+    return result
+
+
+@functools.lru_cache(maxsize=16)
+def _centre_distance_m(grid: OccupancyGrid) -> np.ndarray:
+    """Distance from each cell centre to the nearest blocked cell centre (the outside of the map blocks)."""
+    free = np.pad((grid.cells == FREE).astype(np.uint8), 1, constant_values=0)
+    return cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1] * grid.resolution_m
+
+
+def _clearance_lower_bound_m(grid: OccupancyGrid, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """A lower bound of each segment's clearance: the midpoint cell's centre distance minus the slack of cell and segment sizes."""
+    middle = (a + b) / 2
+    rows, cols = grid.world_to_cell(middle[:, 0], middle[:, 1])
+    rows, cols = np.floor(rows).astype(np.int64), np.floor(cols).astype(np.int64)
+    height, width = grid.shape
+    on_map = (rows >= 0) & (rows < height) & (cols >= 0) & (cols < width)
+    bound = np.zeros(len(a))
+    centre = _centre_distance_m(grid)[rows[on_map], cols[on_map]]
+    half_length = np.linalg.norm(b - a, axis=1)[on_map] / 2
+    bound[on_map] = centre - math.sqrt(2.0) * grid.resolution_m - half_length  # a half diagonal each for both cells
+    return np.maximum(bound, 0.0)
 
 
 def _disk_clearance_chunk(grid: OccupancyGrid, a: np.ndarray, b: np.ndarray, reach_m: float = 0.45) -> np.ndarray:
@@ -81,7 +112,7 @@ def _disk_clearance_chunk(grid: OccupancyGrid, a: np.ndarray, b: np.ndarray, rea
     return distance.reshape(len(a), -1).min(axis=1)
 
 
-def trace_pieces(traces: list[np.ndarray], max_length_m: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+def trace_pieces(traces: list[np.ndarray], max_length_m: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
     """Start and end points of every straight piece of a list of move traces, long pieces cut into equal parts."""
     starts = np.concatenate([t[:-1] if len(t) > 1 else t for t in traces])
     ends = np.concatenate([t[1:] if len(t) > 1 else t for t in traces])
@@ -93,13 +124,16 @@ def trace_pieces(traces: list[np.ndarray], max_length_m: float = 0.5) -> tuple[n
     return starts[owner] + delta * t0[:, None], starts[owner] + delta * t1[:, None]
 
 
+@functools.lru_cache(maxsize=32)
 def free_cells_with_clearance(grid: OccupancyGrid, min_m: float) -> np.ndarray:
     """(N, 2) world centres of free cells whose centre is at least ``min_m`` from every blocked cell square (exact)."""
     rows, cols = np.nonzero(grid.cells == FREE)
     xy = np.stack(grid.cell_to_world(rows + 0.5, cols + 0.5), axis=1)
     rng = np.random.default_rng(7)
     xy = xy[rng.permutation(len(xy))[:20000]]
-    return xy[disk_clearance_m(grid, xy, xy) >= min_m]
+    xy = xy[disk_clearance_m(grid, xy, xy) >= min_m]
+    xy.setflags(write=False)  # cached: shared between tests
+    return xy
 
 
 @pytest.fixture(scope="module")
@@ -114,7 +148,7 @@ def test_oracle_measures_distances_and_catches_a_segment_through_a_wall():
     grid = OccupancyGrid(cells, 0.1)
     a = np.array([[0.5, 1.0], [0.5, 1.0], [0.7, 1.0], [0.5, 0.05]])
     b = np.array([[1.5, 1.0], [0.5, 1.5], [0.7, 1.0], [0.5, 0.05]])
-    distance = disk_clearance_m(grid, a, b)
+    distance = disk_clearance_m(grid, a, b, exact_below_m=math.inf)
     # through the wall; parallel to it; a point 0.3 m away; a point 0.05 m from the bottom border
     assert distance == pytest.approx([0.0, 0.5, 0.3, 0.05])
 

@@ -22,25 +22,20 @@ have probability 0 so they count).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, NamedTuple, Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
 from senseexpo_gym.errors import ConfigError, PredictorError
 from senseexpo_gym.sensors import _raycast
-
-if TYPE_CHECKING:
-    from senseexpo_gym.sensors.lidar import LidarScan
+from senseexpo_gym.sensors.lidar import LidarScan
 
 #: Prior occupancy probability of a cell nothing is known about.
 PRIOR_PROBABILITY = 0.5
 #: Paper's planning-map threshold: probability below it counts as predicted free.
 DEFAULT_FREE_PROBABILITY_THRESHOLD = 0.10
 
-# one-hot table: _ONE_HOT[channel, code]; channels (free, uncertain, obstacle) follow the codes' order.
-_ONE_HOT = np.eye(3, dtype=np.float32)
-assert (int(FREE), int(UNKNOWN), int(OCCUPIED)) == (0, 1, 2)
 
 
 class CellWindow(NamedTuple):
@@ -178,8 +173,15 @@ class BeliefMap:
         return self._predicted_view
 
     # ------------------------------------------------------------------ scans
-    def integrate_scan(self, pose: Pose | Sequence[float], scan: "LidarScan") -> BeliefUpdate:
-        """Mark the cells along each non-dropped beam of ``scan`` (taken at ``pose``) as documented above."""
+    def integrate_scan(self, pose: Pose | Sequence[float], scan: LidarScan) -> BeliefUpdate:
+        """Integrate a scan taken at ``pose`` on a grid of this frame (rule in the module docstring).
+
+        Walks every non-dropped beam again along ``scan.directions`` up to its recorded end cell
+        (``scan.end_cells_rc``; max range for a beam without a hit), so it needs no ground truth.
+        ``Lidar.scan_into`` does the same update fused with the scan, about twice as fast.
+        """
+        if not isinstance(scan, LidarScan):
+            raise ConfigError(f"integrate_scan needs a LidarScan, got {type(scan).__name__}")
         if scan.frame != self.frame:
             raise ConfigError(f"scan was taken on a grid with frame {scan.frame}, the belief map has {self.frame}")
         pose = Pose(*map(float, pose))
@@ -243,11 +245,20 @@ class BeliefMap:
             raise ConfigError(f"local window buffer must be a float32 (3, S, S) array, got "
                               f"{getattr(out, 'dtype', type(out).__name__)} {getattr(out, 'shape', '')}")
         on_map, in_window = self.window_bounds(center_rc, out.shape[1])
-        out[0] = 0.0
-        out[1] = 1.0
-        out[2] = 0.0
-        if not on_map.is_empty:
-            out[(slice(None), *in_window.slices)] = _ONE_HOT[:, self._observed[on_map.slices]]
+        if on_map.is_empty:
+            out[0] = 0.0
+            out[1] = 1.0
+            out[2] = 0.0
+            return out
+        s = out.shape[1]
+        if (in_window.r1 - in_window.r0, in_window.c1 - in_window.c0) != (s, s):  # partly off the map
+            out[0] = 0.0
+            out[1] = 1.0
+            out[2] = 0.0
+        observed = self._observed[on_map.slices]
+        rows, cols = in_window.slices
+        for channel, code in enumerate((FREE, UNKNOWN, OCCUPIED)):  # channel order = code order
+            out[channel, rows, cols] = observed == code
         return out
 
     def predicted_window(self, center_rc: tuple[int, int], side_cells: int = 256, out: np.ndarray | None = None) -> np.ndarray:

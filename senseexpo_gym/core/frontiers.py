@@ -69,16 +69,24 @@ class FrontierRegions:
         return [cells[order[bounds[k] : bounds[k + 1]]] for k in range(self.count)]
 
 
-def frontier_regions(observed: np.ndarray, min_size_cells: int = 1) -> FrontierRegions:
-    """Connected regions of the frontier mask (8-connected), dropping those smaller than ``min_size_cells``."""
+def frontier_regions(observed: np.ndarray, min_size_cells: int = 1, merge_radius_cells: int = 0) -> FrontierRegions:
+    """Connected regions of the frontier mask (8-connected), dropping those smaller than ``min_size_cells``.
+
+    With ``merge_radius_cells`` > 0, frontier cells closer than about twice that radius join
+    one region (the fragments a lidar's beam gaps leave along one boundary become one).
+    """
     if int(min_size_cells) < 1:
         raise ConfigError(f"min_size_cells must be >= 1, got {min_size_cells!r}")
-    return regions_of_mask(frontier_mask(observed), int(min_size_cells))
+    if int(merge_radius_cells) < 0:
+        raise ConfigError(f"merge_radius_cells must be >= 0, got {merge_radius_cells!r}")
+    return regions_of_mask(frontier_mask(observed), int(min_size_cells), int(merge_radius_cells))
 
 
-def regions_of_mask(mask: np.ndarray, min_size_cells: int = 1) -> FrontierRegions:
+def regions_of_mask(mask: np.ndarray, min_size_cells: int = 1, merge_radius_cells: int = 0) -> FrontierRegions:
     """8-connected regions of any bool cell mask with their sizes and centroids (the mask need not be a frontier).
 
+    ``merge_radius_cells`` > 0 labels the mask dilated by a disc of that radius instead, so
+    nearby pieces share a region (members, sizes and centroids still count mask cells only).
     The labelling runs on the bounding box of the mask only (frontiers of a partly explored
     map cover a small part of it).
     """
@@ -87,15 +95,32 @@ def regions_of_mask(mask: np.ndarray, min_size_cells: int = 1) -> FrontierRegion
     rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
     if rows.size == 0:
         return FrontierRegions(labels=labels, sizes_cells=np.zeros(0, np.int64), centroids_rc=np.zeros((0, 2)))
-    r0, r1, c0, c1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
-    count, crop_labels, stats, centroids_xy = cv2.connectedComponentsWithStats(mask[r0:r1, c0:c1].view(np.uint8), connectivity=8)
-    sizes = stats[1:, cv2.CC_STAT_AREA].astype(np.int64)
+    m = merge_radius_cells
+    h, w = mask.shape
+    r0, r1 = max(int(rows[0]) - m, 0), min(int(rows[-1]) + 1 + m, h)
+    c0, c1 = max(int(cols[0]) - m, 0), min(int(cols[-1]) + 1 + m, w)
+    crop = mask[r0:r1, c0:c1]
+    if m > 0:
+        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * m + 1, 2 * m + 1))
+        count, crop_labels = cv2.connectedComponents(cv2.dilate(crop.view(np.uint8), disc), connectivity=8)
+        cells = np.argwhere(crop)
+        cell_labels = crop_labels[cells[:, 0], cells[:, 1]]
+        sizes_all = np.bincount(cell_labels, minlength=count).astype(np.int64)
+        sums_r = np.bincount(cell_labels, cells[:, 0], minlength=count)
+        sums_c = np.bincount(cell_labels, cells[:, 1], minlength=count)
+        crop_labels = np.where(crop, crop_labels, 0)
+        sizes = sizes_all[1:]
+        centroids_crop = np.stack((sums_r[1:], sums_c[1:]), axis=1) / np.maximum(sizes, 1)[:, None]
+    else:
+        count, crop_labels, stats, centroids_xy = cv2.connectedComponentsWithStats(crop.view(np.uint8), connectivity=8)
+        sizes = stats[1:, cv2.CC_STAT_AREA].astype(np.int64)
+        # OpenCV centroids are (x, y) = (col, row) of pixel indices: exactly the mean index.
+        centroids_crop = centroids_xy[1:][:, ::-1].astype(np.float64)
     keep = np.flatnonzero(sizes >= min_size_cells)
     remap = np.full(count, -1, dtype=np.int32)
     remap[keep + 1] = np.arange(keep.size, dtype=np.int32)
     labels[r0:r1, c0:c1] = remap[crop_labels]
-    # OpenCV centroids are (x, y) = (col, row) of pixel indices: exactly the mean index.
-    centroids_rc = centroids_xy[1:][keep][:, ::-1].astype(np.float64) + np.array([r0, c0], dtype=np.float64)
+    centroids_rc = centroids_crop[keep] + np.array([r0, c0], dtype=np.float64)
     return FrontierRegions(labels=labels, sizes_cells=sizes[keep], centroids_rc=np.ascontiguousarray(centroids_rc))
 
 

@@ -217,7 +217,9 @@ def components_containing(mask: np.ndarray, seeds_rc: Iterable[tuple[int, int]])
         sizes = np.bincount(labels.ravel(), minlength=count)
         sizes[0] = 0
         keep = {int(np.argmax(sizes))}
-    return np.isin(labels, list(keep))
+    keep_label = np.zeros(count, dtype=bool)
+    keep_label[list(keep)] = True
+    return keep_label[labels]
 
 
 def _resample_axis(a: np.ndarray, ratio: float, fill: int, axis: int) -> np.ndarray:

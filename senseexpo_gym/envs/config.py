@@ -38,6 +38,8 @@ class ExplorationConfig:
             map ``seed % count``; for procedural maps the seed is the generator's seed).
         map_index: the map used by ``"fixed"`` (for procedural maps: the generator seed).
         floorplan_preset: generator preset for procedural maps (``"flat"``, ``"house"``, ``"office"``).
+        map_options: extra keyword arguments for the map loader (e.g. ``{"exterior": "unknown"}``
+            for ROS maps whose outside is free but should not be explored).
         data_root: folder with the real maps (default: ``$SENSEEXPO_DATA`` or ``../shared/maps``).
         resolution_m: metres per cell of the simulation grid.
     Start:
@@ -71,6 +73,7 @@ class ExplorationConfig:
     map_pick: str = "per-seed"
     map_index: int = 0
     floorplan_preset: str = "office"
+    map_options: dict | None = None
     data_root: str | None = None
     resolution_m: float = 0.1
 

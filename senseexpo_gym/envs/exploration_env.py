@@ -43,7 +43,7 @@ from senseexpo_gym.metrics import ExplorationMetrics
 from senseexpo_gym.predictors.registry import make_predictor
 from senseexpo_gym.robot.body import RobotBody
 from senseexpo_gym.robot.costmap import InflatedCostMap
-from senseexpo_gym.robot.navigator import Navigator
+from senseexpo_gym.robot.navigator import Navigator, NavigatorConfig
 from senseexpo_gym.sensors.lidar import Lidar
 
 ACTION_TOLERANCE = 1e-6
@@ -103,15 +103,14 @@ class ExplorationEnv(gym.Env):
             self._simulators[key] = (Lidar(self.config.lidar, grid), RobotBody(grid, self.config.robot))
         self._lidar, self._body = self._simulators[key]
         start = self._start_pose(grid, options)
-        self._body.reset(start)
 
         self._belief = BeliefMap.for_grid(grid)
         self._costmap = InflatedCostMap(grid.shape, grid.resolution_m, self.config.robot.radius_m, self.config.unknown_cost)
-        self._navigator = Navigator(self._body, self._costmap, self.config.robot, goal_tolerance_m=self.config.goal_tolerance_m)
+        self._navigator = Navigator(self._body, self._costmap, NavigatorConfig(goal_tolerance_m=self.config.goal_tolerance_m))
+        self._navigator.reset(start, self._belief.observed)
         self._frontiers = FrontierTracker(grid.shape)
         self._metrics = ExplorationMetrics(grid)
         self._metrics.reset(self._belief.observed, self._belief.predicted)
-        self._costmap.full_update(self._belief.observed)
         self._frontiers.reset(self._belief.observed)
 
         self._step_count = 0
@@ -127,11 +126,9 @@ class ExplorationEnv(gym.Env):
         """One time step T: move toward the commanded goal, scan, update the belief, predict when due."""
         if self.grid is None:
             raise SenseExpoError("call reset() before step()")
-        goal = self._goal_from_action(action)
-        if goal != self._goal_xy_m:
-            self._goal_xy_m = goal
-            self._navigator.set_goal(goal)
-        nav = self._navigator.step()
+        self._goal_xy_m = self._goal_from_action(action)
+        self._navigator.set_goal(self._goal_xy_m)
+        nav = self._navigator.step(self._belief.observed, None)  # the belief change was noted after the last scan
         self._last_nav = nav
         self._path_length_m += nav.distance_m
         self._collisions += int(nav.collided)
@@ -156,8 +153,7 @@ class ExplorationEnv(gym.Env):
         window = update.window
         if not window.is_empty:
             observed = self._belief.observed
-            self._costmap.update(observed, tuple(window))
-            self._navigator.notify_belief_changed(tuple(window))
+            self._navigator.note_belief_change(observed, tuple(window))  # cost map + path validity, before the policy looks
             self._frontiers.update(observed, tuple(window))
             self._metrics.update_observed(tuple(window), observed, self._belief.predicted)
         return update.newly_observed_coverage_cells
@@ -253,7 +249,7 @@ class ExplorationEnv(gym.Env):
         return PlannerView(
             observed=self._belief.observed,
             predicted=self._belief.predicted,
-            cost_weights=self._costmap.weights_view,
+            cost_weights=_read_only(self._costmap.weights),
             pose=self._body.pose,
             resolution_m=self.grid.resolution_m,
             origin_m=self.grid.origin_m,
@@ -291,8 +287,9 @@ class ExplorationEnv(gym.Env):
         pose = self._body.pose
         path_rc = None
         nav = self._last_nav
-        if nav is not None and len(nav.path_xy_m):
-            rows, cols = self.grid.world_to_cell(nav.path_xy_m[:, 0], nav.path_xy_m[:, 1])
+        if nav is not None and len(nav.remaining_path_xy_m):
+            path = nav.remaining_path_xy_m
+            rows, cols = self.grid.world_to_cell(path[:, 0], path[:, 1])
             path_rc = np.stack([rows, cols], axis=1)
         goal_rc = self.grid.world_to_cell(*self._goal_xy_m) if self._goal_xy_m is not None else None
         return render_episode(
@@ -305,3 +302,10 @@ class ExplorationEnv(gym.Env):
             path_rc,
             goal_rc,
         )
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    """A view of ``array`` that cannot be written through (planners must not edit env state)."""
+    view = array.view()
+    view.setflags(write=False)
+    return view

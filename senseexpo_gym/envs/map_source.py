@@ -54,8 +54,14 @@ class MapSource:
         key = str(path)
         if key not in self._loaded:
             from senseexpo_gym.loaders import load_map
+            from senseexpo_gym.loaders.collections import load_collection_map
 
-            self._loaded[key] = load_map(path, resolution_m=config.resolution_m)
+            options = dict(config.map_options or {})
+            if config.map_source == "collection":
+                grid = load_collection_map(config.map_collection, path, config.data_root, config.resolution_m, **options)
+            else:
+                grid = load_map(path, resolution_m=config.resolution_m, **options)
+            self._loaded[key] = grid
         return key, self._loaded[key]
 
 

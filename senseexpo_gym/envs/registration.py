@@ -17,7 +17,7 @@ ENV_SPECS: dict[str, dict[str, Any]] = {
     "SenseExpo-KTH-v0": {"map_source": "collection", "map_collection": "kth"},
     "SenseExpo-KTH-MapEx-v0": {"preset": "mapex", "map_source": "collection", "map_collection": "kth"},
     "SenseExpo-HouseExpo-v0": {"map_source": "collection", "map_collection": "houseexpo", "max_steps": 500},
-    "SenseExpo-MRPB-v0": {"map_source": "collection", "map_collection": "mrpb", "max_steps": 500},
+    "SenseExpo-MRPB-v0": {"map_source": "collection", "map_collection": "mrpb", "map_options": {"exterior": "unknown"}, "max_steps": 500},
 }
 
 

@@ -161,8 +161,9 @@ def summarise(trace: dict[str, list], max_steps: int, thresholds: Sequence[float
 
 
 def fingerprint_of(spec: dict[str, Any]) -> str:
-    """A short stable hash of a JSON-able episode specification."""
-    return hashlib.sha256(json.dumps(spec, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    """A short stable hash of an episode specification; objects (e.g. a Predictor instance) count by their ``name``."""
+    text = json.dumps(spec, sort_keys=True, default=lambda o: getattr(o, "name", type(o).__name__))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 # ---------------------------------------------------------------------- storage

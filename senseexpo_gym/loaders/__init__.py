@@ -30,7 +30,14 @@ from pathlib import Path
 
 from senseexpo_gym.core.grid import OccupancyGrid
 from senseexpo_gym.errors import ConfigError, MapFormatError, MapNotFoundError
-from senseexpo_gym.loaders.collections import COLLECTIONS, data_root, kth_xml_training_floors, list_collection, load_collection
+from senseexpo_gym.loaders.collections import (
+    COLLECTIONS,
+    data_root,
+    kth_xml_training_floors,
+    list_collection,
+    load_collection,
+    load_collection_map,
+)
 from senseexpo_gym.loaders.houseexpo import HOUSEEXPO_PNG_FOLDER, load_houseexpo_json, load_houseexpo_png
 from senseexpo_gym.loaders.raster import load_grid_archive, load_raster, save_grid_archive, save_raster
 from senseexpo_gym.loaders.ros_map import load_ros_map, save_ros_map
@@ -43,6 +50,7 @@ __all__ = [
     "kth_xml_training_floors",
     "list_collection",
     "load_collection",
+    "load_collection_map",
     "load_map",
     "save_map",
 ]

@@ -43,8 +43,12 @@ class MapCollection:
 COLLECTIONS: dict[str, MapCollection] = {
     c.name: c
     for c in (
-        MapCollection("kth", "KTH floors rasterised by MapEx (exploration test floors)", "kth/grids", "*/occ_map.npy", entry_is_folder=True),
-        MapCollection("kth-xml", "KTH campus XML floor plans, byte-identical duplicates removed", "kth/xml", "**/*.xml", dedupe_identical_bytes=True),
+        MapCollection(
+            "kth", "KTH floors rasterised by MapEx (exploration test floors)", "kth/grids", "*/occ_map.npy", entry_is_folder=True
+        ),
+        MapCollection(
+            "kth-xml", "KTH campus XML floor plans, byte-identical duplicates removed", "kth/xml", "**/*.xml", dedupe_identical_bytes=True
+        ),
         MapCollection("houseexpo", "HouseExpo floor plans as 100 px/m PNG", "houseexpo/png_100px_per_m", "*.png"),
         MapCollection("houseexpo-json", "HouseExpo floor plans as JSON outlines", "houseexpo/json", "*.json"),
         MapCollection("mrpb", "MRPB 1.0 worlds mapped at 10 cm, with start poses", "mrpb/10cm", "*/map.yaml"),
@@ -109,19 +113,29 @@ def list_collection(name: str, root: str | os.PathLike | None = None) -> list[Pa
     return paths
 
 
-def load_collection(name: str, root: str | os.PathLike | None = None, resolution_m: float | None = 0.1) -> Iterator[OccupancyGrid]:
-    """Load every map of a named collection, one at a time, at ``resolution_m``."""
+def load_collection_map(
+    name: str, path: str | os.PathLike, root: str | os.PathLike | None = None, resolution_m: float | None = 0.1, **options
+) -> OccupancyGrid:
+    """Load one path listed by :func:`list_collection` with the collection's options (the 5 cm MRPB maps get their start poses).
+
+    Extra ``options`` go to :func:`senseexpo_gym.loaders.load_map`.
+    """
     from senseexpo_gym.loaders import load_map
 
     collection = _collection(name)
+    path = Path(path)
+    if collection.start_poses_twin_folder is not None:
+        twin_config = data_root(root) / collection.start_poses_twin_folder / path.parent.name / "config.txt"
+        if twin_config.is_file():
+            options["start_poses_file"] = twin_config
+    return load_map(path, resolution_m=resolution_m, **options)
+
+
+def load_collection(name: str, root: str | os.PathLike | None = None, resolution_m: float | None = 0.1) -> Iterator[OccupancyGrid]:
+    """Load every map of a named collection, one at a time, at ``resolution_m``."""
     base = data_root(root)
     for path in list_collection(name, base):
-        options = {}
-        if collection.start_poses_twin_folder is not None:
-            twin_config = base / collection.start_poses_twin_folder / path.parent.name / "config.txt"
-            if twin_config.is_file():
-                options["start_poses_file"] = twin_config
-        yield load_map(path, resolution_m=resolution_m, **options)
+        yield load_collection_map(name, path, base, resolution_m)
 
 
 def kth_xml_training_floors(root: str | os.PathLike | None = None) -> list[Path]:

@@ -2,8 +2,9 @@
 
 Both formats describe a house by the region *inside* its outline (interior walls are
 narrow notches of that outline, about 0.1 m wide). Both are turned into cells by the
-same rule (:func:`cells_from_inside_mask`) on a 0.01 m raster (HouseExpo's own 100 px/m),
-then resampled with occupancy winning:
+same rule (:func:`cells_from_inside_mask`) on a raster of at most 0.01 m (HouseExpo's own
+100 px/m; a JSON is drawn at the target resolution divided into whole sub-cells), then
+resampled with occupancy winning:
 
 * inside the outline: FREE;
 * outside it, within ``wall_thickness_m`` of the inside: OCCUPIED (the walls; a notch
@@ -15,8 +16,8 @@ notches, so outer and inner walls come out equally thick. The coverage region is
 largest 4-connected free region at the returned resolution (HouseExpo publishes no start
 poses); see :func:`senseexpo_gym.loaders.starts.coverage_region`.
 
-World frames: a JSON grid keeps the JSON's metres (y up), with a 0.25 m border around
-the outline. A PNG (drawn by HouseExpo's renderer with OpenCV, row = JSON y, so upside
+World frames: a JSON grid keeps the JSON's metres (y up), with a border of
+max(0.25 m, wall thickness + 2 cells) around the outline. A PNG (drawn by HouseExpo's renderer with OpenCV, row = JSON y, so upside
 down) is flipped to y-up; its absolute offset is lost, so its origin is (0, 0) at the
 lower-left corner of the image (25 px border included).
 """

@@ -175,7 +175,7 @@ def parse_kth_floor_plan(path: str | Path) -> KthFloorPlan:
         raise MapNotFoundError(f"KTH XML floor plan not found: {path}")
     try:
         root = ET.parse(path).getroot()
-    except ET.ParseError as error:
+    except (ET.ParseError, LookupError, UnicodeError) as error:  # LookupError: unknown encoding in the declaration
         raise MapFormatError(f"{path}: malformed XML ({error})") from None
     if root.tag != "floor":
         raise MapFormatError(f"{path}: root element must be <floor>, got <{root.tag}>")

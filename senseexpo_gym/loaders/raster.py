@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import io
 import os
+import stat
 import tempfile
 import tokenize
 import zipfile
@@ -81,6 +82,7 @@ def write_file_atomically(path: Path, data: bytes) -> None:
             temp_file.write(data)
             temp_file.flush()
             os.fsync(temp_file.fileno())
+        os.chmod(temp_name, stat.S_IMODE(path.stat().st_mode) if path.exists() else 0o644)  # mkstemp makes 0600
         os.replace(temp_name, path)
     except BaseException:
         if os.path.exists(temp_name):
@@ -302,8 +304,8 @@ def load_grid_archive(path: str | os.PathLike, resolution_m: float | None = 0.1)
         if fields[key].dtype.kind != "U" or fields[key].ndim != 0:
             raise MapFormatError(f"{path}: archive {key} must be a string")
     resolution, origin = fields["resolution_m"], fields["origin_m"]
-    if resolution.dtype.kind != "f" or resolution.ndim != 0:
-        raise MapFormatError(f"{path}: archive resolution_m must be a float scalar")
+    if resolution.dtype.kind != "f" or resolution.ndim != 0 or not (np.isfinite(resolution) and resolution > 0):
+        raise MapFormatError(f"{path}: archive resolution_m must be a positive float, got {resolution!r}")
     return finish_loaded_grid(
         path,
         cells,

@@ -9,6 +9,11 @@ row 0 is the top of the map and ``origin`` is the world position of its lower-le
 corner, which is exactly map_server's convention. A non-zero origin yaw (a rotated map)
 is refused unless ``ignore_origin_yaw=True``, which drops it as many ROS nodes do.
 
+MRPB's free outside: most MRPB worlds have doors to a free exterior that runs to the image
+border. The cells are kept as the file has them (``exterior="keep"``) and the coverage
+region stays inside the walls' bounding box (see :mod:`senseexpo_gym.loaders.starts`);
+``exterior="unknown"`` makes the free cells outside that box non-traversable instead.
+
 Start poses come, in this order of precedence, from ``start_poses_file`` (an MRPB
 ``config.txt``), the YAML's ``start_poses`` list (written by :func:`save_ros_map`; ignored
 by map_server), or a ``config.txt`` beside the YAML.

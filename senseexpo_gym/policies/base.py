@@ -56,9 +56,9 @@ class PolicyConfig:
 
     def _check(self, name: str, value: Any) -> str | None:
         """Why ``value`` is invalid for field ``name`` (None when it is fine); subclasses extend it."""
-        if name == "blacklist_radius_m" and not (math.isfinite(value) and value >= 0):
+        if name == "blacklist_radius_m" and not (is_real(value) and value >= 0):
             return "must be a finite number of metres >= 0"
-        if name in ("goal_timeout_steps", "max_blocked_steps") and not (isinstance(value, int) and value >= 1):
+        if name in ("goal_timeout_steps", "max_blocked_steps") and not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
             return "must be an integer >= 1"
         return None
 
@@ -77,6 +77,11 @@ class FrontierRegionConfig(PolicyConfig):
         if name == "min_region_cells" and not (isinstance(value, int) and value >= 1):
             return "must be an integer >= 1"
         return super()._check(name, value)
+
+
+def is_real(value: Any) -> bool:
+    """True for a finite int or float (bools excluded): config checks test this before comparing."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def check_config_field(config: PolicyConfig, name: str) -> None:
@@ -234,13 +239,16 @@ def observed_free(view: PlannerView) -> np.ndarray:
     return view.observed == FREE
 
 
-def region_goal_cells(view: PlannerView, allowed: np.ndarray, min_region_cells: int) -> list[tuple[tuple[int, int], np.ndarray]]:
+def region_goal_cells(
+    view: PlannerView, allowed: np.ndarray, min_region_cells: int, merge_radius_cells: int = 0
+) -> list[tuple[tuple[int, int], np.ndarray]]:
     """For each observed frontier region of at least ``min_region_cells``: its snapped goal cell and members.
 
     The goal cell is the region's centroid when that is reachable observed free space, else
     the reachable member nearest the centroid; regions without a reachable member are left out.
+    ``merge_radius_cells`` is passed to :func:`frontier_regions`.
     """
-    regions = frontier_regions(view.observed, min_region_cells)
+    regions = frontier_regions(view.observed, min_region_cells, merge_radius_cells)
     if regions.count == 0:
         return []
     standable = observed_free(view)

@@ -13,7 +13,8 @@
    ``module`` attribute; dropout is forced on during these passes only). Otherwise (no torch,
    no dropout: e.g. the heuristic predictors) the variance is the Bernoulli variance
    ``p (1 - p)`` of the single prediction: highest where the predictor is least sure.
-3. *Information gain* of each observed frontier region's (snapped) centre: 250 beams over
+3. *Information gain* of each observed frontier region's (snapped) centre (frontier pieces
+   within ``2 * merge_radius_m`` of each other form one region): 250 beams over
    360 degrees out to the sensor range, cast with the env's own lidar on the mean prediction
    (a cell blocks when observed OCCUPIED, or unknown with mean occupancy >= 0.8); the gain is
    the summed ensemble variance of the visible cells that are still unknown, divided by the
@@ -22,11 +23,11 @@
 
 from __future__ import annotations
 
-import math
 import sys
 from dataclasses import dataclass
 from typing import Any, Iterator, Sequence
 
+import numba
 import numpy as np
 
 from senseexpo_gym.core.belief import BeliefMap
@@ -34,8 +35,8 @@ from senseexpo_gym.core.frontiers import frontier_mask
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
 from senseexpo_gym.core.planner_view import PlannerView
 from senseexpo_gym.errors import ConfigError
-from senseexpo_gym.policies.base import ExplorationPolicy, FrontierGoal, FrontierRegionConfig, region_goal_cells
-from senseexpo_gym.policies.path_costs import path_costs_to_m
+from senseexpo_gym.policies.base import ExplorationPolicy, FrontierGoal, FrontierRegionConfig, is_real, region_goal_cells
+from senseexpo_gym.policies.path_costs import best_gain_per_cost
 from senseexpo_gym.predictors.base import Predictor
 from senseexpo_gym.sensors.lidar import Lidar, LidarConfig
 
@@ -54,6 +55,8 @@ class MapExConfig(FrontierRegionConfig):
         num_beams: rays cast from each frontier centre (over 360 degrees).
         sensor_range_m: ray length in metres; None = the env's lidar range (``PlannerView.sensor_range_m``).
         min_distance_m: the distance that divides the gain is at least this (metres), so goals at the robot do not blow up.
+        merge_radius_m: frontier pieces within about twice this distance (metres) form one candidate,
+            so the fragments beam gaps leave along one boundary cost one raycast, not dozens.
     """
 
     window_cells: int = 256
@@ -63,17 +66,20 @@ class MapExConfig(FrontierRegionConfig):
     num_beams: int = 250
     sensor_range_m: float | None = None
     min_distance_m: float = 1.0
+    merge_radius_m: float = 0.5
 
     def _check(self, name: str, value: Any) -> str | None:
         if name in ("window_cells", "refresh_every_steps", "num_beams") and not (isinstance(value, int) and value >= 1):
             return "must be an integer >= 1"
         if name == "mc_dropout_samples" and not (isinstance(value, int) and value >= 2):
             return "must be an integer >= 2 (a variance needs two samples)"
-        if name == "occupied_threshold" and not (isinstance(value, (int, float)) and 0.0 < value <= 1.0):
+        if name == "occupied_threshold" and not (is_real(value) and 0.0 < value <= 1.0):
             return "must be a probability in (0, 1]"
-        if name == "sensor_range_m" and value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        if name == "sensor_range_m" and value is not None and not (is_real(value) and value > 0):
             return "must be None or a positive number of metres"
-        if name == "min_distance_m" and not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        if name == "merge_radius_m" and not (is_real(value) and value >= 0):
+            return "must be a finite number of metres >= 0"
+        if name == "min_distance_m" and not (is_real(value) and value > 0):
             return "must be a positive number of metres"
         return super()._check(name, value)
 
@@ -106,20 +112,28 @@ class MapExPolicy(ExplorationPolicy):
 
     # ------------------------------------------------------------------ goal selection
     def select_goal(self, view: PlannerView, allowed: np.ndarray) -> FrontierGoal | None:
-        candidates = region_goal_cells(view, allowed, self.config.min_region_cells)
+        merge_cells = int(round(self.config.merge_radius_m / view.resolution_m))
+        candidates = region_goal_cells(view, allowed, self.config.min_region_cells, merge_cells)
         if not candidates:
             return None
         prediction = self.global_prediction(view)
         targets = np.array([cell for cell, _ in candidates], dtype=np.int64)
-        gains = self.information_gains(view, prediction, targets)
-        distances = path_costs_to_m(view.cost_weights, view.robot_cell, view.resolution_m, targets)
-        scores = gains / np.maximum(distances, self.config.min_distance_m)
-        scores[~np.isfinite(distances)] = -np.inf
-        best = int(np.argmax(scores))
-        if not np.isfinite(scores[best]):
+        found = self.best_target(view, prediction, targets)
+        if found is None:
             return None
+        best, score = found
         cell, members = candidates[best]
-        return FrontierGoal(cell_rc=cell, members_rc=members, score=float(scores[best]), source="observed")
+        return FrontierGoal(cell_rc=cell, members_rc=members, score=score, source="observed")
+
+    def best_target(self, view: PlannerView, prediction: GlobalPrediction, targets_rc: np.ndarray) -> tuple[int, float] | None:
+        """(index, score) of the target maximising gain / max(path cost, ``min_distance_m``), None when none is reachable.
+
+        Every target's gain is raycast; the path costs come from one Dijkstra that stops as soon
+        as no farther target can beat the best score (:func:`best_gain_per_cost`).
+        """
+        gains = self.information_gains(view, prediction, targets_rc)
+        best = best_gain_per_cost(view.cost_weights, view.robot_cell, view.resolution_m, targets_rc, gains, self.config.min_distance_m)
+        return None if best is None else (best[0], best[2])
 
     def frontier_cells(self, observed: np.ndarray, predicted: np.ndarray, source: str) -> np.ndarray:
         return frontier_mask(observed)
@@ -176,24 +190,45 @@ class MapExPolicy(ExplorationPolicy):
     # ------------------------------------------------------------------ information gain
     def information_gains(self, view: PlannerView, prediction: GlobalPrediction, targets_rc: np.ndarray) -> np.ndarray:
         """(n,) summed variance of the still-unknown cells visible from each target cell (rays on the mean prediction)."""
-        blocks = (view.observed == OCCUPIED) | ((view.observed == UNKNOWN) & (prediction.mean >= self.config.occupied_threshold))
-        codes = np.where(blocks, OCCUPIED, FREE).astype(np.uint8)
-        grid = OccupancyGrid(codes, view.resolution_m, view.origin_m, name="mapex-mean-prediction", source="mapex")
-        range_m = self.config.sensor_range_m or view.sensor_range_m
-        lidar = Lidar(LidarConfig(num_beams=self.config.num_beams, max_range_m=range_m), grid)
-        seen = BeliefMap.for_grid(grid, with_coverage=False)
-        rng = np.random.default_rng(0)  # the lidar is noise-free here: the generator is never drawn from
-        gains = np.zeros(targets_rc.shape[0], dtype=np.float64)
+        return _GainCaster(view, prediction, self.config).gains(np.asarray(targets_rc, dtype=np.int64).reshape(-1, 2))
+
+
+class _GainCaster:
+    """The env's lidar on the mean prediction: what each target cell would see, and the variance it would resolve."""
+
+    def __init__(self, view: PlannerView, prediction: GlobalPrediction, config: MapExConfig) -> None:
+        observed = view.observed
+        blocks = (observed == OCCUPIED) | ((observed == UNKNOWN) & (prediction.mean >= config.occupied_threshold))
+        grid = OccupancyGrid(np.where(blocks, OCCUPIED, FREE).astype(np.uint8), view.resolution_m, view.origin_m,
+                             name="mapex-mean-prediction", source="mapex")
+        range_m = config.sensor_range_m or view.sensor_range_m
+        self.lidar = Lidar(LidarConfig(num_beams=config.num_beams, max_range_m=range_m), grid)
+        self.seen = BeliefMap.for_grid(grid, with_coverage=False)
+        self.rng = np.random.default_rng(0)  # the lidar is noise-free here: the generator is never drawn from
+        self.view = view
+        self.variance = prediction.variance
+
+    def gains(self, targets_rc: np.ndarray) -> np.ndarray:
+        out = np.zeros(targets_rc.shape[0], dtype=np.float64)
         for i, (r, c) in enumerate(targets_rc):
-            seen.reset()
-            x_m, y_m = view.cell_centre_m(int(r), int(c))
-            _, update = lidar.scan_into(seen, Pose(x_m, y_m, 0.0), rng)
-            if update.window.is_empty:
-                continue
-            rows, cols = update.window.slices
-            # The variance is 0 on observed cells, so summing over every visible cell counts the unknown ones only.
-            gains[i] = float(prediction.variance[rows, cols][seen.observed[rows, cols] != UNKNOWN].sum())
-        return gains
+            self.seen.reset()
+            x_m, y_m = self.view.cell_centre_m(int(r), int(c))
+            _, update = self.lidar.scan_into(self.seen, Pose(x_m, y_m, 0.0), self.rng)
+            if not update.window.is_empty:
+                # The variance is 0 on observed cells, so summing over every visible cell counts the unknown ones only.
+                out[i] = _sum_where_seen(self.seen.observed, self.variance, *update.window)
+        return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _sum_where_seen(seen, values, r0, r1, c0, c1):  # pragma: no cover - compiled
+    """Sum of ``values`` over the cells of the window that the scan marked (no longer UNKNOWN)."""
+    total = 0.0
+    for r in range(r0, r1):
+        for c in range(c0, c1):
+            if seen[r, c] != 1:  # UNKNOWN
+                total += values[r, c]
+    return total
 
 
 class _ObservedWindows:

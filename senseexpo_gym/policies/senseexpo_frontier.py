@@ -25,7 +25,6 @@ when that is empty too does the policy report exploration complete.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,7 +34,7 @@ from senseexpo_gym.core.frontiers import boundary_mask, frontier_mask
 from senseexpo_gym.core.grid import FREE
 from senseexpo_gym.core.planner_view import PlannerView
 from senseexpo_gym.metrics import PRED_FREE_BELOW, PRED_OBSTACLE_ABOVE
-from senseexpo_gym.policies.base import ExplorationPolicy, FrontierGoal, PolicyConfig, snap_goal_cell
+from senseexpo_gym.policies.base import ExplorationPolicy, FrontierGoal, PolicyConfig, is_real, snap_goal_cell
 
 FREE_REGIONS = ("observed", "predicted")
 
@@ -60,20 +59,20 @@ class SenseExpoFrontierConfig(PolicyConfig):
     free_region: str = "observed"
     dbscan_eps_m: float = 0.3
     dbscan_min_samples: int = 3
-    distance_weight_m2_per_m: float = 0.01
+    distance_weight_m2_per_m: float = 0.1
 
     def _check(self, name: str, value: Any) -> str | None:
-        if name in ("free_below", "obstacle_above") and not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
+        if name in ("free_below", "obstacle_above") and not (is_real(value) and 0.0 <= value <= 1.0):
             return "must be a probability in [0, 1]"
-        if name == "obstacle_above" and value < self.free_below:
+        if name == "obstacle_above" and is_real(self.free_below) and value < self.free_below:
             return f"must be >= free_below ({self.free_below})"
         if name == "free_region" and value not in FREE_REGIONS:
             return f"must be one of {FREE_REGIONS}"
-        if name == "dbscan_eps_m" and not (math.isfinite(value) and value > 0):
+        if name == "dbscan_eps_m" and not (is_real(value) and value > 0):
             return "must be a positive number of metres"
         if name == "dbscan_min_samples" and not (isinstance(value, int) and value >= 1):
             return "must be an integer >= 1"
-        if name == "distance_weight_m2_per_m" and not (math.isfinite(value) and value >= 0):
+        if name == "distance_weight_m2_per_m" and not (is_real(value) and value >= 0):
             return "must be a finite number >= 0"
         return super()._check(name, value)
 
@@ -96,6 +95,7 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
 
     def __init__(self, config: SenseExpoFrontierConfig | None = None) -> None:
         super().__init__(config or SenseExpoFrontierConfig())
+        self._dbscan = _dbscan_class()  # imported here, so the first goal selection is not charged for it
 
     # ------------------------------------------------------------------ Algorithm 1
     def frontier_points(self, observed: np.ndarray, predicted: np.ndarray) -> np.ndarray:
@@ -106,13 +106,11 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
 
     def cluster(self, view: PlannerView, points: np.ndarray, min_samples: int) -> FrontierClusters:
         """DBSCAN the frontier-point mask and score every cluster with ``U = size - w * cost``."""
-        from sklearn.cluster import DBSCAN  # deferred: scikit-learn is slow to import
-
         cells = np.argwhere(points)
         res = view.resolution_m
         if cells.shape[0] == 0:
             return _no_clusters()
-        labels = DBSCAN(eps=self.config.dbscan_eps_m / res, min_samples=min_samples).fit(cells).labels_
+        labels = self._dbscan(eps=self.config.dbscan_eps_m / res, min_samples=min_samples).fit(cells).labels_
         keep = labels >= 0
         if not keep.any():
             return _no_clusters()
@@ -157,6 +155,13 @@ def _best_reachable(clusters: FrontierClusters, allowed: np.ndarray, standable: 
         if cell is not None:
             return FrontierGoal(cell_rc=cell, members_rc=clusters.members_rc[k], score=float(clusters.utilities[k]), source=source)
     return None
+
+
+def _dbscan_class() -> type:
+    """scikit-learn's DBSCAN, imported on first use (scikit-learn is slow to import)."""
+    from sklearn.cluster import DBSCAN
+
+    return DBSCAN
 
 
 def _no_clusters() -> FrontierClusters:

@@ -193,7 +193,7 @@ def lpips_distance(
     if channel_weights is not None and len(channel_weights) != len(features_a):
         raise PredictorError(f"LPIPS: {len(channel_weights)} weight vectors for {len(features_a)} feature layers")
     total = torch.zeros(features_a[0].shape[0], dtype=torch.float64)
-    for layer, (fa, fb) in enumerate(zip(features_a, features_b)):
+    for layer, (fa, fb) in enumerate(zip(features_a, features_b, strict=True)):
         if fa.shape != fb.shape:
             raise PredictorError(f"LPIPS: layer {layer} features differ in shape: {tuple(fa.shape)} vs {tuple(fb.shape)}")
         squared = (normalize_channels(fa.double()) - normalize_channels(fb.double())) ** 2

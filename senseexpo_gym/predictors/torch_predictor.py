@@ -9,7 +9,9 @@
 
 Threads: nothing here changes torch's global thread count unless asked (``num_threads``),
 because ``torch.set_num_threads`` is process-wide; torch's default (one thread per physical
-core) is kept otherwise.
+core) is kept otherwise. On a CPU shared with other busy processes, torch's OpenMP threads
+spin at every barrier and 2 threads were measured 20-40x slower than 1 thread; there, pass
+``num_threads=1`` or start the process with ``OMP_WAIT_POLICY=PASSIVE``.
 """
 
 from __future__ import annotations
@@ -56,7 +58,11 @@ def _set_threads(num_threads: int | None) -> None:
 
 
 class TorchPredictor(Predictor):
-    """A :class:`Predictor` backed by a torch occupancy network (returns sigmoid probabilities)."""
+    """A :class:`Predictor` backed by a torch occupancy network (returns sigmoid probabilities).
+
+    The model is moved to ``device`` (and to channels-last memory layout, faster on CPU) in
+    place and put in eval mode; ``batch_size`` windows are run per forward pass.
+    """
 
     def __init__(
         self,
@@ -159,7 +165,7 @@ def export_onnx(model: OccupancyNet, path: str | Path, window_cells: int = 256) 
 class OnnxRuntimePredictor(Predictor):
     """A :class:`Predictor` running an ONNX file from :func:`export_onnx` with ONNX Runtime on CPU."""
 
-    def __init__(self, path: str | Path, name: str | None = None, num_threads: int | None = None) -> None:
+    def __init__(self, path: str | Path, name: str | None = None, num_threads: int | None = None, allow_spinning: bool = True) -> None:
         _require_modules("OnnxRuntimePredictor", "onnxruntime")
         import onnxruntime
 
@@ -172,6 +178,8 @@ class OnnxRuntimePredictor(Predictor):
                 raise ConfigError(f"num_threads must be a positive int or None, got {num_threads!r}")
             options.intra_op_num_threads = num_threads
             options.inter_op_num_threads = 1
+        if not allow_spinning:  # idle threads sleep instead of spinning: better when other processes share the cores
+            options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         try:
             self.session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own Fail / InvalidGraph / InvalidProtobuf classes

@@ -14,21 +14,23 @@ top, cell ``(r, c)`` spans ``[r, r + 1) x [c, c + 1)``): a beam at world angle `
 cell the ray crosses with positive length, in order, moving to a 4-neighbour at each step,
 so it can never slip between two diagonally touching blocking cells.
 
-Exact corner crossings (the ray hits a cell corner: both boundaries at the same distance):
-the move is *blocked if either side cell blocks*. The side cell across the column boundary
-is tested first, then the one across the row boundary; the first that blocks is the hit
-cell. When neither blocks, the ray continues into the diagonal cell and the two side cells,
-touched at a single point only, are not visited.
+Exact corner crossings (the ray meets a cell corner: both boundaries at the same distance,
+in floating point): the move is *blocked if either side cell blocks*. The side cell across
+the column boundary is tested first, then the one across the row boundary; the first that
+blocks is the hit cell. When neither blocks, the ray continues into the diagonal cell and
+the two side cells, touched at a single point only, are not visited.
 
 A beam's range is the distance (in cells) from the start to the boundary of the first
-blocking cell; a beam that reaches ``max_t_cells`` without entering a blocking cell has no
-hit (a cell entered exactly at ``max_t_cells`` still counts). A start cell that blocks (or
+blocking cell; a beam that reaches ``max_t`` without entering a blocking cell has no hit (a
+cell entered exactly at ``max_t`` still counts as reached). A start cell that blocks (or
 lies off the map) is a hit at range 0.
 
 Belief update rule (codes FREE=0 / UNKNOWN=1 / OCCUPIED=2): every visited cell before the hit
 is observed FREE, the hit cell (when on the map) OCCUPIED; only UNKNOWN cells change, so an
-observation is never overwritten. Newly observed cells also become certain in the predicted
-map (0.0 free, 1.0 occupied) in the same pass.
+observation is never overwritten. The traversal appends each newly observed cell to a buffer;
+a second loop in the same kernel call makes those cells certain in the predicted map (0.0
+free, 1.0 occupied) and counts them. Keeping the bookkeeping out of the traversal loop, and
+indexing with unsigned flat indices, keeps the loop free of calls and reference counting.
 """
 
 from __future__ import annotations
@@ -91,11 +93,11 @@ def _trace_beam(blocking, height, width, row0, col0, d_row, d_col, max_t, target
     Sensor mode: ``blocking`` is the flattened padded mask. Replay mode: ``blocking`` is None and
     the beam stops at cell (target_r, target_c) (NO_TARGET for a beam without a hit) or off the map.
     Unless ``observed`` (the flattened observed map) is None, every visited cell still UNKNOWN gets
-    its first observation and its flat index is appended to ``new_cells``.
+    its first observation and ``(flat index, row, col)`` is appended to ``new_cells``.
 
     The ``is None`` tests are resolved at compile time. The stop test and the marking are written
-    out in place (no helper calls): inlined helpers taking arrays would add reference counting to
-    every step and make the loop several times slower.
+    out in place (no helper calls taking arrays): numba would add reference counting to every
+    step and make the loop several times slower.
     """
     r = int(math.floor(row0))
     c = int(math.floor(col0))
@@ -136,7 +138,7 @@ def _trace_beam(blocking, height, width, row0, col0, d_row, d_col, max_t, target
     while True:
         # -- does the beam stop in the current cell (r, c)?
         if blocking is not None:
-            stop = blocking[p] != 0  # padded mask: the off-map border blocks
+            stop = blocking[np.uintp(p)] != 0  # padded mask: the off-map border blocks
         else:
             stop = _is_replay_end(height, width, r, c, target_r, target_c)
         if stop:
@@ -144,9 +146,11 @@ def _trace_beam(blocking, height, width, row0, col0, d_row, d_col, max_t, target
             break
         # -- visit it
         if observed is not None:
-            if observed[o] == _UNKNOWN:
-                observed[o] = _FREE
-                new_cells[n_new] = o
+            if observed[np.uintp(o)] == _UNKNOWN:
+                observed[np.uintp(o)] = _FREE
+                new_cells[n_new, 0] = o
+                new_cells[n_new, 1] = r
+                new_cells[n_new, 2] = c
                 n_new += 1
         # -- step to the next cell
         if t_next_c < t_next_r:
@@ -170,7 +174,7 @@ def _trace_beam(blocking, height, width, row0, col0, d_row, d_col, max_t, target
             if t > max_t:
                 break
             if blocking is not None:
-                stop = blocking[p + step_c] != 0
+                stop = blocking[np.uintp(p + step_c)] != 0
             else:
                 stop = _is_replay_end(height, width, r, c + step_c, target_r, target_c)
             if stop:
@@ -179,7 +183,7 @@ def _trace_beam(blocking, height, width, row0, col0, d_row, d_col, max_t, target
                 hit = True
                 break
             if blocking is not None:
-                stop = blocking[p + p_step_r] != 0
+                stop = blocking[np.uintp(p + p_step_r)] != 0
             else:
                 stop = _is_replay_end(height, width, r + step_r, c, target_r, target_c)
             if stop:
@@ -198,7 +202,9 @@ def _trace_beam(blocking, height, width, row0, col0, d_row, d_col, max_t, target
     if observed is not None:
         if 0 <= r < height and 0 <= c < width and observed[o] == _UNKNOWN:
             observed[o] = _OCCUPIED
-            new_cells[n_new] = o
+            new_cells[n_new, 0] = o
+            new_cells[n_new, 1] = r
+            new_cells[n_new, 2] = c
             n_new += 1
     return t, True, r, c, n_new
 
@@ -208,32 +214,40 @@ def _new_cells_buffer(height, width, num_beams, max_t):
     """Room for every cell a scan can newly observe: each cell at most once, each beam at most
     ``max_t * (|d_row| + |d_col|) + 2`` crossings (<= 1.5 max_t + 2) plus its start and hit cells."""
     per_beam = int(1.5 * min(max_t, 4.0 * (height + width))) + 4
-    return np.empty(min(height * width, num_beams * per_beam), dtype=np.int64)
+    return np.empty((min(height * width, num_beams * per_beam), 3), dtype=np.int64)
 
 
 @numba.njit(cache=True, nogil=True)
-def _account_new_cells(observed, predicted, coverage, free_threshold, width, new_cells, n_new, stats):
-    """Make the newly observed cells certain in ``predicted`` (0 free, 1 occupied) and add them to ``stats``."""
+def _account_new_cells(observed, predicted, coverage, free_threshold, new_cells, n_new, stats):
+    """Make the newly observed cells (rows ``(flat index, row, col)``) certain in ``predicted``
+    (0 free, 1 occupied) and add them to ``stats``; all maps flattened."""
+    new_free = 0
+    new_coverage = 0
+    pred_free_delta = 0
+    row_min, row_max = stats[STAT_ROW_MIN], stats[STAT_ROW_MAX]
+    col_min, col_max = stats[STAT_COL_MIN], stats[STAT_COL_MAX]
     for k in range(n_new):
-        o = new_cells[k]
-        r = o // width
-        c = o - r * width
-        if observed[o] == _FREE:
-            probability = 0.0
-            stats[STAT_NEW_FREE] += 1
-        else:
-            probability = 1.0
-            stats[STAT_NEW_OCCUPIED] += 1
+        o = new_cells[k, 0]
+        r = new_cells[k, 1]
+        c = new_cells[k, 2]
+        probability = 0.0 if observed[o] == _FREE else 1.0
+        new_free += observed[o] == _FREE
         previous = predicted[o]
         predicted[o] = probability
         if coverage[o]:
-            stats[STAT_NEW_COVERAGE] += 1
-            stats[STAT_PRED_FREE_COVERAGE_DELTA] += int(probability < free_threshold) - int(previous < free_threshold)
-        stats[STAT_ROW_MIN] = min(stats[STAT_ROW_MIN], r)
-        stats[STAT_ROW_MAX] = max(stats[STAT_ROW_MAX], r)
-        stats[STAT_COL_MIN] = min(stats[STAT_COL_MIN], c)
-        stats[STAT_COL_MAX] = max(stats[STAT_COL_MAX], c)
+            new_coverage += 1
+            pred_free_delta += int(probability < free_threshold) - int(previous < free_threshold)
+        row_min = min(row_min, r)
+        row_max = max(row_max, r)
+        col_min = min(col_min, c)
+        col_max = max(col_max, c)
     stats[STAT_NEW_OBSERVED] += n_new
+    stats[STAT_NEW_FREE] += new_free
+    stats[STAT_NEW_OCCUPIED] += n_new - new_free
+    stats[STAT_NEW_COVERAGE] += new_coverage
+    stats[STAT_PRED_FREE_COVERAGE_DELTA] += pred_free_delta
+    stats[STAT_ROW_MIN], stats[STAT_ROW_MAX] = row_min, row_max
+    stats[STAT_COL_MIN], stats[STAT_COL_MAX] = col_min, col_max
 
 
 @numba.njit(cache=True, nogil=True)
@@ -263,7 +277,7 @@ def _cast(blocking, row0, col0, heading, offsets, offset_cos, offset_sin, max_t,
         new_cells = _new_cells_buffer(height, width, offsets.shape[0], max_t)
     else:
         flat_observed = None
-        new_cells = np.empty(1, dtype=np.int64)
+        new_cells = np.empty((1, 3), dtype=np.int64)
     n_new = 0
     _beam_geometry(heading, offsets, offset_cos, offset_sin, out_angles, out_directions)
     for i in range(offsets.shape[0]):
@@ -277,12 +291,12 @@ def _cast(blocking, row0, col0, heading, offsets, offset_cos, offset_sin, max_t,
                                           NO_TARGET, NO_TARGET, None, new_cells, 0)
         hit = hit and not skip[i]
         out_hits[i] = hit
-        out_ranges_m[i] = t * resolution_m if hit else max_range_m
+        out_ranges_m[i] = min(t * resolution_m, max_range_m) if hit else max_range_m
         out_end_rc[i, 0] = r
         out_end_rc[i, 1] = c
     if observed is not None:
         _account_new_cells(flat_observed, predicted.reshape(predicted.size), coverage.reshape(coverage.size),
-                           free_threshold, width, new_cells, n_new, stats)
+                           free_threshold, new_cells, n_new, stats)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -319,4 +333,4 @@ def mark_beams(observed, predicted, coverage, row0, col0, directions, max_t, hit
         _, _, _, _, n_new = _trace_beam(None, height, width, row0, col0, directions[i, 0], directions[i, 1], max_t,
                                         target_r, target_c, flat_observed, new_cells, n_new)
     _account_new_cells(flat_observed, predicted.reshape(predicted.size), coverage.reshape(coverage.size),
-                       free_threshold, width, new_cells, n_new, stats)
+                       free_threshold, new_cells, n_new, stats)

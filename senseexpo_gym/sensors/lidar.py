@@ -30,9 +30,10 @@ class LidarConfig:
     Attributes:
         num_beams: number of beams per scan, >= 1.
         fov_rad: angular field of view in radians, in (0, 2*pi]. A full circle spaces the beams
-            ``2*pi / num_beams`` apart starting at ``heading - pi``; a partial field of view spreads
-            them evenly over ``[heading - fov/2, heading + fov/2]``, both ends included (one beam:
-            straight ahead).
+            ``2*pi / num_beams`` apart with beam ``num_beams // 2`` straight ahead (so for an even
+            count the first beam points straight back, as in a ROS LaserScan from -pi); a partial
+            field of view spreads them evenly over ``[heading - fov/2, heading + fov/2]``, both
+            ends included. A single beam points straight ahead.
         max_range_m: maximum range in metres, > 0.
         range_noise_std_m: standard deviation in metres of the zero-mean Gaussian noise added to
             the range of every beam that hits (then clipped to ``[0, max_range_m]``), >= 0.
@@ -116,7 +117,7 @@ def beam_offsets_rad(config: LidarConfig) -> np.ndarray:
     """Beam angles relative to the heading, as documented on :class:`LidarConfig`."""
     n = config.num_beams
     if config.fov_rad >= _TWO_PI:
-        return -math.pi + np.arange(n, dtype=np.float64) * (_TWO_PI / n)
+        return (np.arange(n, dtype=np.float64) - n // 2) * (_TWO_PI / n)
     if n == 1:
         return np.zeros(1, dtype=np.float64)
     return np.linspace(-config.fov_rad / 2.0, config.fov_rad / 2.0, n, dtype=np.float64)

@@ -66,6 +66,25 @@ class NetConfig:
             converted[key] = tuple(value) if is_tuple and isinstance(value, list) else value
         return cls(**converted)
 
+    def __post_init__(self) -> None:
+        """Check every field against its annotation (int, float, bool, str, tuple of ints) before range checks."""
+        hints = typing.get_type_hints(type(self))
+        for f in dataclasses.fields(self):
+            value, hint = getattr(self, f.name), hints[f.name]
+            if hint is bool:
+                valid = isinstance(value, bool)
+            elif hint is int:
+                valid = isinstance(value, int) and not isinstance(value, bool)
+            elif hint is float:
+                valid = isinstance(value, (int, float)) and not isinstance(value, bool)
+            elif hint is str:
+                valid = isinstance(value, str) and bool(value)
+            elif typing.get_origin(hint) is tuple:
+                valid = isinstance(value, tuple) and all(isinstance(v, int) and not isinstance(v, bool) for v in value)
+            else:
+                valid = True
+            self._require(valid, f.name, f"must be of type {getattr(hint, '__name__', hint)}")
+
     def _require(self, condition: bool, field_name: str, message: str) -> None:
         """Raise :class:`ConfigError` naming the field and its value unless ``condition`` holds."""
         if not condition:
@@ -244,7 +263,7 @@ class UNetBackbone(nn.Module):
     def decode(self, bottleneck: torch.Tensor, skips: list[torch.Tensor]) -> torch.Tensor:
         """Logits (N, 1, H, W) from the bottleneck and the shallower levels' skips (full resolution first)."""
         x = bottleneck
-        for block, skip in zip(self.decoder, reversed(skips)):
+        for block, skip in zip(self.decoder, reversed(skips), strict=True):
             x = block(x, skip)
         return self.head(x)
 
@@ -421,7 +440,8 @@ class ViTPatchEncoder(nn.Module):
         self.transformer: nn.Module | None = None
         self.position: nn.Parameter | None = None
         if use_transformer:
-            self.position = nn.Parameter(torch.zeros(1, embed_dim, self.train_grid, self.train_grid))
+            # (1, tokens, dim) in row-major patch order, as in ViT
+            self.position = nn.Parameter(torch.zeros(1, self.train_grid * self.train_grid, embed_dim))
             nn.init.trunc_normal_(self.position, std=0.02)
             layer = nn.TransformerEncoderLayer(
                 embed_dim,
@@ -434,15 +454,21 @@ class ViTPatchEncoder(nn.Module):
             )
             self.transformer = nn.TransformerEncoder(layer, n_layers, norm=nn.LayerNorm(embed_dim), enable_nested_tensor=False)
 
+    def positions_for(self, grid_h: int, grid_w: int) -> torch.Tensor:
+        """The (1, grid_h * grid_w, dim) positional embedding, bicubically resampled off the training grid."""
+        assert self.position is not None
+        if (grid_h, grid_w) == (self.train_grid, self.train_grid):
+            return self.position
+        grid = self.position.transpose(1, 2).reshape(1, -1, self.train_grid, self.train_grid)
+        grid = F.interpolate(grid, size=(grid_h, grid_w), mode="bicubic", align_corners=False)
+        return grid.flatten(2).transpose(1, 2)
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(N, C, H, W) -> (N, embed_dim, H / patch, W / patch) feature map."""
         tokens = self.embed(x)
-        if self.transformer is None or self.position is None:
+        if self.transformer is None:
             return tokens
         batch, dim, grid_h, grid_w = tokens.shape
-        position = self.position
-        if (grid_h, grid_w) != (self.train_grid, self.train_grid):
-            position = F.interpolate(position, size=(grid_h, grid_w), mode="bicubic", align_corners=False)
-        sequence = (tokens + position).flatten(2).transpose(1, 2)  # (N, grid_h * grid_w, dim)
+        sequence = (tokens.flatten(2).transpose(1, 2) + self.positions_for(grid_h, grid_w)).contiguous()  # (N, tokens, dim)
         encoded = self.transformer(sequence)
         return encoded.transpose(1, 2).reshape(batch, dim, grid_h, grid_w)

@@ -41,9 +41,9 @@ class DiscriminatorConfig(NetConfig):
         return self.window_channels + 1
 
     def __post_init__(self) -> None:
-        self._require(isinstance(self.size, str) and bool(self.size), "size", "must be a non-empty label")
-        self._require(isinstance(self.window_channels, int) and self.window_channels > 0, "window_channels", "must be a positive int")
-        self._require(len(self.widths) >= 2 and all(isinstance(w, int) and w > 0 for w in self.widths), "widths", "need >= 2 positive ints")
+        super().__post_init__()
+        self._require(self.window_channels > 0, "window_channels", "must be a positive int")
+        self._require(len(self.widths) >= 2 and min(self.widths) > 0, "widths", "need >= 2 positive ints")
         self._require(0.0 <= self.leaky_slope < 1.0, "leaky_slope", "must lie in [0, 1)")
 
 
@@ -93,6 +93,6 @@ class PatchDiscriminator(ConfiguredNet):
         for block in self.down:
             x = block(x)
             skips.append(x)
-        for block, skip in zip(self.up, reversed(skips[:-1])):
+        for block, skip in zip(self.up, reversed(skips[:-1]), strict=True):
             x = torch.cat([block(x), skip], dim=1)
         return self.classifier(x)

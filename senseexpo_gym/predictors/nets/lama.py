@@ -42,12 +42,12 @@ class LamaConfig(NetConfig):
     global_ratio: float = 0.75
 
     def __post_init__(self) -> None:
-        self._require(isinstance(self.size, str) and bool(self.size), "size", "must be a non-empty label")
-        self._require(isinstance(self.in_channels, int) and self.in_channels > 0, "in_channels", "must be a positive int")
-        self._require(isinstance(self.base_width, int) and self.base_width > 0, "base_width", "must be a positive int")
-        self._require(isinstance(self.max_width, int) and self.max_width >= self.base_width, "max_width", "must be an int >= base_width")
-        self._require(isinstance(self.n_downsampling, int) and 1 <= self.n_downsampling <= 6, "n_downsampling", "must be an int in [1, 6]")
-        self._require(isinstance(self.n_blocks, int) and self.n_blocks >= 1, "n_blocks", "must be an int >= 1")
+        super().__post_init__()
+        self._require(self.in_channels > 0, "in_channels", "must be a positive int")
+        self._require(self.base_width > 0, "base_width", "must be a positive int")
+        self._require(self.max_width >= self.base_width, "max_width", "must be an int >= base_width")
+        self._require(1 <= self.n_downsampling <= 6, "n_downsampling", "must be an int in [1, 6]")
+        self._require(self.n_blocks >= 1, "n_blocks", "must be an int >= 1")
         self._require(0.0 < self.global_ratio < 1.0, "global_ratio", "must lie in (0, 1)")
 
     def width(self, level: int) -> int:

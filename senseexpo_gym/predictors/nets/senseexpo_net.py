@@ -68,8 +68,8 @@ class SenseExpoNetConfig(NetConfig):
         return self.use_transformer or self.use_ffc
 
     def __post_init__(self) -> None:
-        self._require(isinstance(self.size, str) and bool(self.size), "size", "must be a non-empty label")
-        self._require(len(self.encoder_widths) >= 2 and all(isinstance(w, int) and w > 0 for w in self.encoder_widths), "encoder_widths", "need >= 2 positive ints")
+        super().__post_init__()
+        self._require(len(self.encoder_widths) >= 2 and min(self.encoder_widths) > 0, "encoder_widths", "need >= 2 positive ints")
         self._require(self.in_channels > 0, "in_channels", "must be positive")
         self._require(self.convs_per_level >= 1, "convs_per_level", "must be >= 1")
         self._require(self.window_cells > 0 and self.window_cells % self.patch_cells == 0, "window_cells", f"must be a positive multiple of {self.patch_cells}")

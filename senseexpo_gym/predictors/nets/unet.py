@@ -36,11 +36,11 @@ class UNetConfig(NetConfig):
     dropout_p: float = 0.0
 
     def __post_init__(self) -> None:
-        self._require(isinstance(self.size, str) and bool(self.size), "size", "must be a non-empty label")
-        self._require(isinstance(self.in_channels, int) and self.in_channels > 0, "in_channels", "must be a positive int")
-        self._require(isinstance(self.base_width, int) and self.base_width > 0, "base_width", "must be a positive int")
-        self._require(isinstance(self.depth, int) and 1 <= self.depth <= 7, "depth", "must be an int in [1, 7]")
-        self._require(isinstance(self.convs_per_level, int) and self.convs_per_level >= 1, "convs_per_level", "must be an int >= 1")
+        super().__post_init__()
+        self._require(self.in_channels > 0, "in_channels", "must be a positive int")
+        self._require(self.base_width > 0, "base_width", "must be a positive int")
+        self._require(1 <= self.depth <= 7, "depth", "must be an int in [1, 7]")
+        self._require(self.convs_per_level >= 1, "convs_per_level", "must be an int >= 1")
         self._require(0.0 <= self.dropout_p < 1.0, "dropout_p", "must lie in [0, 1)")
 
     @property
