@@ -64,38 +64,34 @@ class ExplorationMetrics:
             region = coverage | (near & ~gt_free)
         else:
             region = coverage.copy()
-        self._coverage = coverage.ravel()
-        self._region = region.ravel()
-        self._gt_occ = ~gt_free.ravel()
+        self._coverage = coverage
+        self._region = region
+        self._gt_occ_region = ~gt_free & region
         self._coverage_total = int(coverage.sum())
-        n = coverage.size
-        self._observed_known = np.zeros(n, bool)
-        self._observed_seen = np.zeros(n, bool)  # any observed cell, coverage region or not
-        self._pred_known_cov = np.zeros(n, bool)
-        self._pred_known_region = np.zeros(n, bool)
-        self._pred_correct = np.zeros(n, bool)
-        self._pred_occ = np.zeros(n, bool)
+        # per-cell state of what each counter currently includes (2-D, C-contiguous)
+        self._observed_seen = np.zeros(self.shape, bool)  # any observed cell, coverage region or not
+        self._observed_known = np.zeros(self.shape, bool)
+        self._pred_known_cov = np.zeros(self.shape, bool)
+        self._pred_known_region = np.zeros(self.shape, bool)
+        self._pred_correct = np.zeros(self.shape, bool)
+        self._pred_occ = np.zeros(self.shape, bool)
         self._counts = np.zeros(6, np.int64)  # observed_cov, pred_known_cov, pred_known_region, correct, inter, union
 
     def reset(self, observed: np.ndarray, predicted: np.ndarray) -> None:
         """Recount everything from full maps (start of an episode)."""
-        self._observed_known[:] = False
-        self._observed_seen[:] = observed.reshape(-1) != 1
-        self._pred_known_cov[:] = False
-        self._pred_known_region[:] = False
-        self._pred_correct[:] = False
-        self._pred_occ[:] = False
+        for state in (self._observed_seen, self._observed_known, self._pred_known_cov, self._pred_known_region, self._pred_correct, self._pred_occ):
+            state[...] = False
         self._counts[:] = 0
-        self.update_cells(np.arange(self._coverage.size), observed, predicted)
+        self._observed_seen[...] = observed != 1  # 1 = UNKNOWN
+        self.update_window((0, self.shape[0], 0, self.shape[1]), observed, predicted)
 
     def update_window(self, window: tuple[int, int, int, int], observed: np.ndarray, predicted: np.ndarray) -> None:
         """Update the counters for every cell of the half-open window (r0, r1, c0, c1)."""
         r0, r1, c0, c1 = window
         if r1 <= r0 or c1 <= c0:
             return
-        w = self.shape[1]
-        idx = (np.arange(r0, r1)[:, None] * w + np.arange(c0, c1)[None, :]).ravel()
-        self.update_cells(idx, observed, predicted)
+        sel = (slice(r0, r1), slice(c0, c1))
+        self._update(sel, observed[sel], predicted[sel], flat=False)
 
     def update_observed(self, window: tuple[int, int, int, int], observed: np.ndarray, predicted: np.ndarray) -> None:
         """Update the counters for the cells of ``window`` that became observed since the last update.
@@ -106,46 +102,48 @@ class ExplorationMetrics:
         r0, r1, c0, c1 = window
         if r1 <= r0 or c1 <= c0:
             return
-        w = self.shape[1]
-        seen = self._observed_seen.reshape(self.shape)[r0:r1, c0:c1]
-        rows, cols = np.nonzero((observed[r0:r1, c0:c1] != 1) & ~seen)  # 1 = UNKNOWN
-        idx = (rows + r0) * w + (cols + c0)
-        self._observed_seen[idx] = True
+        rows, cols = np.nonzero((observed[r0:r1, c0:c1] != 1) & ~self._observed_seen[r0:r1, c0:c1])  # 1 = UNKNOWN
+        idx = (rows + r0) * self.shape[1] + (cols + c0)
+        self._observed_seen.reshape(-1)[idx] = True
         self.update_cells(idx, observed, predicted)
 
     def update_cells(self, flat_indices: np.ndarray, observed: np.ndarray, predicted: np.ndarray) -> None:
         """Update the counters for the given flat cell indices (unique) of the maps."""
         idx = np.asarray(flat_indices, dtype=np.int64)
-        if idx.size == 0:
-            return
-        obs = observed.reshape(-1)[idx]
-        pred = predicted.reshape(-1)[idx]
-        cov = self._coverage[idx]
-        region = self._region[idx]
-        gt_occ = self._gt_occ[idx]
+        if idx.size:
+            self._update(idx, observed.reshape(-1)[idx], predicted.reshape(-1)[idx], flat=True)
 
+    def _update(self, sel, obs: np.ndarray, pred: np.ndarray, flat: bool) -> None:
+        """Replace the selected cells' contributions to every counter by their current ones."""
+
+        def part(array: np.ndarray) -> np.ndarray:
+            return array.reshape(-1)[sel] if flat else array[sel]
+
+        cov, region, gt_occ_region = part(self._coverage), part(self._region), part(self._gt_occ_region)
         known_free, known_obst = classify_prediction(pred)
         known = known_free | known_obst
-        new_observed = (obs != 1) & cov  # 1 = UNKNOWN
-        new_known_cov = known & cov
-        new_known_region = known & region
-        new_correct = new_known_region & np.where(gt_occ, known_obst, known_free)
-        new_pred_occ = (pred >= OCCUPIED_IOU_THRESHOLD) & region
-
-        gt_occ_region = gt_occ & region
-        old_inter = self._pred_occ[idx] & gt_occ_region
-        old_union = self._pred_occ[idx] | gt_occ_region
-        self._counts[0] += int(new_observed.sum()) - int(self._observed_known[idx].sum())
-        self._counts[1] += int(new_known_cov.sum()) - int(self._pred_known_cov[idx].sum())
-        self._counts[2] += int(new_known_region.sum()) - int(self._pred_known_region[idx].sum())
-        self._counts[3] += int(new_correct.sum()) - int(self._pred_correct[idx].sum())
-        self._counts[4] += int((new_pred_occ & gt_occ_region).sum()) - int(old_inter.sum())
-        self._counts[5] += int((new_pred_occ | gt_occ_region).sum()) - int(old_union.sum())
-        self._observed_known[idx] = new_observed
-        self._pred_known_cov[idx] = new_known_cov
-        self._pred_known_region[idx] = new_known_region
-        self._pred_correct[idx] = new_correct
-        self._pred_occ[idx] = new_pred_occ
+        pred_occ = (pred >= OCCUPIED_IOU_THRESHOLD) & region
+        new_states = (
+            (obs != 1) & cov,  # 1 = UNKNOWN
+            known & cov,
+            known & region,
+            known & region & np.where(gt_occ_region, known_obst, known_free),
+        )
+        states = (self._observed_known, self._pred_known_cov, self._pred_known_region, self._pred_correct)
+        for k, (state, new) in enumerate(zip(states, new_states)):
+            old = part(state)
+            self._counts[k] += int(np.count_nonzero(new)) - int(np.count_nonzero(old))
+            if flat:
+                state.reshape(-1)[sel] = new
+            else:
+                state[sel] = new
+        old_occ = part(self._pred_occ)
+        self._counts[4] += int(np.count_nonzero(pred_occ & gt_occ_region)) - int(np.count_nonzero(old_occ & gt_occ_region))
+        self._counts[5] += int(np.count_nonzero(pred_occ | gt_occ_region)) - int(np.count_nonzero(old_occ | gt_occ_region))
+        if flat:
+            self._pred_occ.reshape(-1)[sel] = pred_occ
+        else:
+            self._pred_occ[sel] = pred_occ
 
     @property
     def observed_coverage_cells(self) -> int:

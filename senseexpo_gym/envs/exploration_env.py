@@ -26,7 +26,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import cv2
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -37,6 +36,7 @@ from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
 from senseexpo_gym.core.planner_view import PlannerView, goal_from_action
 from senseexpo_gym.envs.config import ExplorationConfig, make_config
 from senseexpo_gym.envs.map_source import MapSource
+from senseexpo_gym.envs.overview import BlockOverview
 from senseexpo_gym.envs.rendering import render_episode
 from senseexpo_gym.errors import ActionError, SenseExpoError
 from senseexpo_gym.metrics import ExplorationMetrics
@@ -47,7 +47,6 @@ from senseexpo_gym.robot.navigator import Navigator, NavigatorConfig
 from senseexpo_gym.sensors.lidar import Lidar
 
 ACTION_TOLERANCE = 1e-6
-_OVERVIEW_GREY = np.array([255, 128, 0], np.uint8)  # by code FREE / UNKNOWN / OCCUPIED
 
 
 class ExplorationEnv(gym.Env):
@@ -111,6 +110,7 @@ class ExplorationEnv(gym.Env):
         self._frontiers = FrontierTracker(grid.shape)
         self._metrics = ExplorationMetrics(grid)
         self._metrics.reset(self._belief.observed, self._belief.predicted)
+        self._overview = BlockOverview(grid.shape, self.config.overview_cells)
         self._frontiers.reset(self._belief.observed)
 
         self._step_count = 0
@@ -156,6 +156,7 @@ class ExplorationEnv(gym.Env):
             self._navigator.note_belief_change(observed, tuple(window))  # cost map + path validity, before the policy looks
             self._frontiers.update(observed, tuple(window))
             self._metrics.update_observed(tuple(window), observed, self._belief.predicted)
+            self._overview.update(observed, self._belief.predicted, tuple(window))
         return update.newly_observed_coverage_cells
 
     def _predict(self) -> None:
@@ -166,6 +167,7 @@ class ExplorationEnv(gym.Env):
         window = self._belief.fuse_prediction(centre, probabilities[0])
         if not window.is_empty:
             self._metrics.update_window(tuple(window), self._belief.observed, self._belief.predicted)
+            self._overview.update(self._belief.observed, self._belief.predicted, tuple(window))
 
     def _exploration_complete(self, goal_unreachable: bool) -> bool:
         """No frontier on the observed map, or (checked every few steps) none the robot can reach."""
@@ -222,27 +224,9 @@ class ExplorationEnv(gym.Env):
         return {
             "observed": (window * 255).astype(np.uint8),
             "predicted": (predicted * 255 + 0.5).astype(np.uint8)[None],
-            "overview": self._overview(),
+            "overview": self._overview.image(self.grid.world_to_cell(pose.x_m, pose.y_m)),
             "pose": np.clip(np.array([x_norm, y_norm, math.cos(pose.heading_rad), math.sin(pose.heading_rad)], np.float32), -1, 1),
         }
-
-    def _overview(self) -> np.ndarray:
-        """The whole observed + predicted map shrunk into a fixed (3, G, G) image, aspect kept."""
-        g = self.config.overview_cells
-        h, w = self.grid.shape
-        scale = g / max(h, w)
-        out_w, out_h = max(1, int(w * scale)), max(1, int(h * scale))
-        grey = _OVERVIEW_GREY[self._belief.observed]
-        pred = (self._belief.predicted * 255).astype(np.uint8)
-        interpolation = cv2.INTER_AREA if scale < 1 else cv2.INTER_NEAREST
-        image = np.zeros((3, g, g), np.uint8)
-        image[0] = 128
-        image[1] = 128
-        image[0, :out_h, :out_w] = cv2.resize(grey, (out_w, out_h), interpolation=interpolation)
-        image[1, :out_h, :out_w] = cv2.resize(pred, (out_w, out_h), interpolation=interpolation)
-        r, c = self._robot_cell()
-        cv2.circle(image[2], (int(c * scale), int(r * scale)), max(1, g // 64), 255, -1)
-        return image
 
     def planner_view(self) -> PlannerView:
         """The read-only belief state planners may use (no ground truth, no copies)."""

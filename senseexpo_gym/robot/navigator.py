@@ -167,11 +167,19 @@ class Navigator:
         return None if self._goal_xy is None else self._goal_xy.copy()
 
     # ------------------------------------------------------------------ the time step
-    def step(self, observed: np.ndarray, changed_window: Window | None) -> NavigationStep:
-        """Update the cost map for the belief change, replan if needed, drive at most one step length."""
+    def note_belief_change(self, observed: np.ndarray, changed_window: Window | None) -> None:
+        """Fold a belief change into the cost map now and mark the path for replanning if it crossed it.
+
+        The env calls this right after each scan, so the cost map a planner reads is current;
+        :meth:`step` then needs no window.
+        """
         updated = self.costmap.update(observed, changed_window)
         if updated is not None and self._waypoints is not None and self._remaining_path_invalid():
             self._replan_needed = True
+
+    def step(self, observed: np.ndarray, changed_window: Window | None) -> NavigationStep:
+        """Update the cost map for the belief change, replan if needed, drive at most one step length."""
+        self.note_belief_change(observed, changed_window)
         if self._goal_xy is None:
             return self._report(0.0, False, False, False)
         if self._goal_reached():
