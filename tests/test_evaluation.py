@@ -90,10 +90,11 @@ def comparable(result: EvaluationResult):
 
 def test_every_policy_explores_a_small_procedural_floor_and_stops_by_itself():
     config = EvaluationConfig(max_steps=600, progress=False)
-    result = evaluate(list(POLICY_NAMES), procedural_maps(1, "flat"), "published", [0], config)
-    assert len(result.episodes) == len(POLICY_NAMES)
+    maps = procedural_maps(1, "flat") + procedural_maps(2, "house")
+    result = evaluate(list(POLICY_NAMES), maps, "published", [0], config)
+    assert len(result.episodes) == 3 * len(POLICY_NAMES)
     for e in result.episodes:
-        assert e.termination in ("exploration_complete", "policy_done"), (e.key.policy, e.termination, e.error)
+        assert e.termination in ("exploration_complete", "coverage_target", "policy_done"), (e.key.policy, e.termination, e.error)
         assert e.summary.final_coverage >= 0.95, (e.key.policy, e.summary.final_coverage)
         assert e.summary.steps < 600
 
@@ -152,13 +153,13 @@ def test_a_raising_policy_and_a_truncated_episode_are_recorded_and_the_run_goes_
 
 
 def test_resume_after_a_kill_equals_an_uninterrupted_run(tmp_path):
-    maps = procedural_maps(2, "flat")
+    maps = procedural_maps(2, "house")
     policies = ["nearest_frontier", "random_frontier"]
     seeds = [0, 1]
     interrupted = tmp_path / "interrupted"
     script = (
         "import sys; from senseexpo_gym.evaluation import *\n"
-        f"evaluate({policies!r}, procedural_maps(2, 'flat'), 'published', {seeds!r}, "
+        f"evaluate({policies!r}, procedural_maps(2, 'house'), 'published', {seeds!r}, "
         f"EvaluationConfig(max_steps=150, progress=False, out_dir={str(interrupted)!r}))\n"
     )
     proc = subprocess.Popen([sys.executable, "-c", script], cwd=REPO_ROOT)

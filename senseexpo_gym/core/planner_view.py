@@ -13,7 +13,7 @@ import numpy as np
 from senseexpo_gym.core.grid import Pose
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PlannerView:
     """Read-only belief state for planners.
 
@@ -39,6 +39,18 @@ class PlannerView:
     sensor_range_m: float
     robot_radius_m: float
     step: int = 0
+
+    _ARRAY_FIELDS = ("observed", "predicted", "cost_weights")
+
+    def __eq__(self, other: object) -> bool:
+        """Equal when every array and every scalar field is equal (used by determinism checks)."""
+        if not isinstance(other, PlannerView):
+            return NotImplemented
+        arrays_equal = all(np.array_equal(getattr(self, f), getattr(other, f)) for f in self._ARRAY_FIELDS)
+        scalars = ("pose", "resolution_m", "origin_m", "sensor_range_m", "robot_radius_m", "step")
+        return arrays_equal and all(getattr(self, f) == getattr(other, f) for f in scalars)
+
+    __hash__ = None  # type: ignore[assignment]  # holds arrays: not hashable
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import cv2
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -217,13 +218,14 @@ class ExplorationEnv(gym.Env):
         self._belief.local_window_into(centre, window)
         predicted = self._belief.predicted_window(centre, self.config.window_cells, out=self._predicted_buffer)
         pose = self._body.pose
+        s = self.config.window_cells
         h, w = self.grid.shape
         res = self.grid.resolution_m
         x_norm = 2.0 * (pose.x_m - self.grid.origin_m[0]) / (w * res) - 1.0
         y_norm = 2.0 * (pose.y_m - self.grid.origin_m[1]) / (h * res) - 1.0
         return {
-            "observed": (window * 255).astype(np.uint8),
-            "predicted": (predicted * 255 + 0.5).astype(np.uint8)[None],
+            "observed": cv2.convertScaleAbs(window.reshape(3 * s, s), alpha=255.0).reshape(3, s, s),
+            "predicted": cv2.convertScaleAbs(predicted, alpha=255.0)[None],
             "overview": self._overview.image(self.grid.world_to_cell(pose.x_m, pose.y_m)),
             "pose": np.clip(np.array([x_norm, y_norm, math.cos(pose.heading_rad), math.sin(pose.heading_rad)], np.float32), -1, 1),
         }

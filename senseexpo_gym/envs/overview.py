@@ -13,7 +13,7 @@ import math
 import cv2
 import numpy as np
 
-OBSERVED_GREY = np.array([255, 128, 0], np.float32)  # by code FREE / UNKNOWN / OCCUPIED
+OBSERVED_GREY = np.array([255, 128, 0], np.uint8)  # by code FREE / UNKNOWN / OCCUPIED
 UNKNOWN_GREY = 128
 
 
@@ -40,8 +40,10 @@ class BlockOverview:
             return
         rows = slice(pr0 * b, min(pr1 * b, h))
         cols = slice(pc0 * b, min(pc1 * b, w))
-        self._image[0, pr0:pr1, pc0:pc1] = _block_mean(OBSERVED_GREY[observed[rows, cols]], b, pr1 - pr0, pc1 - pc0, UNKNOWN_GREY)
-        self._image[1, pr0:pr1, pc0:pc1] = _block_mean(predicted[rows, cols] * 255.0, b, pr1 - pr0, pc1 - pc0, UNKNOWN_GREY)
+        grey = OBSERVED_GREY[observed[rows, cols]]
+        pred = cv2.convertScaleAbs(predicted[rows, cols], alpha=255.0)  # p -> round(255 p), uint8
+        self._image[0, pr0:pr1, pc0:pc1] = _block_mean(grey, b, pr1 - pr0, pc1 - pc0, UNKNOWN_GREY)
+        self._image[1, pr0:pr1, pc0:pc1] = _block_mean(pred, b, pr1 - pr0, pc1 - pc0, UNKNOWN_GREY)
 
     def image(self, robot_rc: tuple[float, float]) -> np.ndarray:
         """A fresh copy of the overview with the robot drawn on channel 2."""
@@ -52,12 +54,11 @@ class BlockOverview:
         return out
 
 
-def _block_mean(values: np.ndarray, block: int, out_h: int, out_w: int, pad_value: float) -> np.ndarray:
-    """Mean over ``block`` x ``block`` tiles, padding a partial last tile with ``pad_value``; rounded to uint8."""
+def _block_mean(values: np.ndarray, block: int, out_h: int, out_w: int, pad_value: int) -> np.ndarray:
+    """Mean over ``block`` x ``block`` tiles of a uint8 image (a partial last tile padded with ``pad_value``)."""
     h, w = values.shape
     if h != out_h * block or w != out_w * block:
-        padded = np.full((out_h * block, out_w * block), pad_value, np.float32)
-        padded[:h, :w] = values
-        values = padded
-    means = values.reshape(out_h, block, out_w, block).mean(axis=(1, 3))
-    return (means + 0.5).astype(np.uint8)
+        values = cv2.copyMakeBorder(values, 0, out_h * block - h, 0, out_w * block - w, cv2.BORDER_CONSTANT, value=pad_value)
+    if block == 1:
+        return values
+    return cv2.resize(values, (out_w, out_h), interpolation=cv2.INTER_AREA)  # integer factor: exact box mean

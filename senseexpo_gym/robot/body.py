@@ -208,7 +208,7 @@ class RobotBody:
             gradient = hit.shape.point_query(p).gradient
             if direction[0] * gradient.x + direction[1] * gradient.y < 0.0:
                 first_alpha, contact = 0.0, hit.shape
-        if True:
+        if contact is None:
             return np.array(end, dtype=float), None
         return start + direction * (length * first_alpha), contact
 
