@@ -8,7 +8,8 @@ selects a goal from scratch (``select_goal``) several times; the median is repor
 
 Baseline in the same run: the random-frontier policy, i.e. the work every frontier policy
 shares (reachability + observed frontier regions); plus, for the path costs, scikit-image's
-``MCP_Geometric`` whole-map distance field against this library's early-stopping Dijkstra.
+``MCP_Geometric`` whole-map distance field against this library's Dijkstra, and for the env's
+per-step frontier count, the incremental ``FrontierTracker`` against a full-map frontier pass.
 
 Usage: ``python benchmarks/bench_policies.py [--floors 50015847 50052750] [--scans 12] [--repeats 7]``
 """
@@ -24,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from senseexpo_gym.core.belief import BeliefMap
+from senseexpo_gym.core.frontiers import FrontierTracker, frontier_mask
 from senseexpo_gym.core.grid import FREE, Pose, components_containing
 from senseexpo_gym.core.planner_view import PlannerView
 from senseexpo_gym.loaders.kth_grid import load_kth_grid
@@ -112,6 +114,16 @@ def bench_floor(floor: str, scans: int, repeats: int) -> None:
         flag = "ok" if ms < BUDGET_MS else f"OVER the {BUDGET_MS:.0f} ms budget"
         print(f"  {name:20s} goal selection {ms:7.1f} ms   x{ms / base:5.2f} vs random_frontier baseline   {flag}")
 
+    tracker = FrontierTracker(view.shape)
+    tracker.reset(view.observed)
+    r, c = view.robot_cell
+    for side in (60, 400):  # a lidar update window: a few metres, or a whole 20 m scan
+        window = (r - side // 2, r + side // 2, c - side // 2, c + side // 2)
+        incremental_ms = median_ms(lambda: tracker.update(view.observed, window), 20)
+        full_ms = median_ms(lambda: int(frontier_mask(view.observed).sum()), 20)
+        print(f"  FrontierTracker.update on a {side} x {side} window: {incremental_ms:6.3f} ms vs full frontier pass "
+              f"{full_ms:6.3f} ms (x{full_ms / incremental_ms:4.1f} faster)")
+
     from skimage.graph import MCP_Geometric
 
     weights64 = view.cost_weights.astype(np.float64)
@@ -123,7 +135,7 @@ def bench_floor(floor: str, scans: int, repeats: int) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--floors", nargs="+", default=["50015847", "50052750"])
+    parser.add_argument("--floors", nargs="+", default=["50015847", "50010535_PLAN1", "50052750"])
     parser.add_argument("--scans", type=int, default=12)
     parser.add_argument("--repeats", type=int, default=7)
     args = parser.parse_args()

@@ -170,7 +170,7 @@ def test_resume_after_a_kill_equals_an_uninterrupted_run(tmp_path):
     proc.kill()
     proc.wait()
     done_before = {p.name: p.stat().st_mtime_ns for p in episodes.glob("*.json")}
-    assert 2 <= len(done_before) < 8, "the run must be killed midway"
+    assert 2 <= len(done_before) < 8, f"the run must be killed midway ({len(done_before)} of 8 done)"
 
     config = EvaluationConfig(max_steps=150, progress=False, out_dir=str(interrupted))
     resumed = evaluate(policies, maps, "published", seeds, config)
@@ -178,7 +178,8 @@ def test_resume_after_a_kill_equals_an_uninterrupted_run(tmp_path):
         assert (episodes / name).stat().st_mtime_ns == mtime, f"{name} was recomputed"
     assert not list(episodes.glob("*.tmp")) or all(p.name.startswith(".") for p in episodes.glob("*.tmp"))
 
-    fresh = evaluate(policies, maps, "published", seeds, EvaluationConfig(max_steps=150, progress=False, out_dir=str(tmp_path / "fresh")))
+    # The uninterrupted reference run uses two worker processes: parallel runs give the same episodes.
+    fresh = evaluate(policies, maps, "published", seeds, EvaluationConfig(max_steps=150, progress=False, workers=2, out_dir=str(tmp_path / "fresh")))
     assert comparable(resumed) == comparable(fresh)
     assert len(resumed.episodes) == 8
 
@@ -190,7 +191,7 @@ def test_cli_quick_style_run_writes_tables_and_figures(tmp_path):
     status = main(["--maps", "procedural:flat:1", "--policies", "nearest_frontier", "senseexpo_frontier",
                    "--max-steps", "60", "--out", str(out), "--no-progress"])
     assert status == 0
-    for name in ("summaries.csv", "traces.csv", "time_to_coverage.csv", "time_to_coverage.md", "curves_procedural.png", "run.json"):
+    for name in ("summaries.csv", "traces.csv", "time_to_coverage.csv", "time_to_coverage.md", "curves_procedural-flat.png", "run.json"):
         assert (out / name).is_file(), name
     header = (out / "time_to_coverage.md").read_text().splitlines()[0]
     assert "T ratio vs reference" in header

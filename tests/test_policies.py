@@ -320,6 +320,35 @@ def test_mapex_single_torch_predictor_uses_mc_dropout():
     windows = np.zeros((1, 3, 32, 32), np.float32)
     windows[:, 1] = 1
     np.testing.assert_array_equal(predictor(windows), predictor(windows))  # deterministic again
+    predictor.model[1].p = 0.0  # dropout that drops nothing gives no variance: the Bernoulli fallback is used
+    assert MapExPolicy(predictor, MapExConfig(window_cells=32)).global_prediction(view).method == "bernoulli"
+
+
+def test_mapex_uses_mc_dropout_with_the_library_torch_predictor():
+    from senseexpo_gym.predictors.nets.senseexpo_net import SenseExpoNet
+    from senseexpo_gym.predictors.torch_predictor import TorchPredictor
+
+    torch.manual_seed(0)
+    predictor = TorchPredictor(SenseExpoNet())  # its predict() calls model.eval(): dropout must still sample
+    prediction = MapExPolicy(predictor, MapExConfig(window_cells=32)).global_prediction(mapex_scene())
+    assert prediction.method == "mc_dropout"
+    assert prediction.variance.max() > 0
+
+
+def test_mapex_tiles_are_encoded_exactly_like_the_env_windows():
+    from senseexpo_gym.core.belief import BeliefMap
+    from senseexpo_gym.generators import generate_floor_plan
+    from senseexpo_gym.sensors.lidar import Lidar, LidarConfig
+
+    grid = generate_floor_plan(0, "house")
+    belief = BeliefMap.for_grid(grid)
+    Lidar(LidarConfig(max_range_m=6.0), grid).scan_into(belief, grid.start_poses[0], np.random.default_rng(0))
+    policy = MapExPolicy(UniformPredictor(), MapExConfig(window_cells=64))
+    tiles, centres = policy._encode_tiles(belief.observed)
+    assert len(centres) == 2 * 3  # 120 x 150 cells in 64-cell tiles
+    for tile, centre in zip(tiles, centres):
+        np.testing.assert_array_equal(tile, belief.local_window(centre, 64))
+    assert tiles[:, 0].sum() == (belief.observed == FREE).sum()  # every observed free cell is in exactly one tile
 
 
 # ---------------------------------------------------------------------- random, commitment, config

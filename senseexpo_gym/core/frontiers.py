@@ -1,9 +1,13 @@
-"""Frontier detection on the observed map: masks, connected regions, an incremental counter and a reachability check.
+"""Frontier detection on the observed map: masks, connected regions, an incremental counter, and reachability.
 
 A *frontier cell* (Yamauchi 1997) is an observed FREE cell with at least one 4-neighbour
 that is UNKNOWN. Cells beyond the map border count as not unknown: the map edge is not a
-frontier. Every function here reads only the observed map (codes FREE / UNKNOWN / OCCUPIED
-of :mod:`senseexpo_gym.core.grid`), never the ground truth.
+frontier. Every function here reads only the belief (observed codes FREE / UNKNOWN / OCCUPIED
+of :mod:`senseexpo_gym.core.grid`, and the navigator's ``cost_weights``), never the ground truth.
+
+Reachability follows the navigator: a cell is passable when its A* weight is finite, moves are
+8-connected, and a robot whose own cell is impassable starts from the nearest passable cell
+within the navigator's start-escape radius.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import numpy as np
 
 from senseexpo_gym.core.grid import FREE, UNKNOWN
 from senseexpo_gym.errors import ConfigError, MapContentError
+from senseexpo_gym.robot.path_planner import DEFAULT_ESCAPE_RADIUS_CELLS, nearest_passable_cell
 
 #: A half-open rectangular map window ``(row0, row1, col0, col1)``, as ``ExplorationMetrics.update_window`` takes.
 Window = tuple[int, int, int, int]
@@ -172,16 +177,45 @@ class FrontierTracker:
         return observed
 
 
+def passable_mask(cost_weights: np.ndarray) -> np.ndarray:
+    """(H, W) bool: cells the robot disk may occupy (finite navigator weight)."""
+    return np.isfinite(check_cost_weights(cost_weights))
+
+
+#: How far (in cells) to look for a passable start when the robot's own cell is impassable (inflation can
+#: cover it): the navigator's start-escape radius, so policies and navigator agree on where the robot can go.
+START_SEARCH_RADIUS_CELLS = DEFAULT_ESCAPE_RADIUS_CELLS
+
+
+def start_cell(cost_weights: np.ndarray, robot_rc: tuple[int, int]) -> tuple[int, int] | None:
+    """The robot's cell when passable, else the nearest passable cell within ``START_SEARCH_RADIUS_CELLS`` (None if none)."""
+    h, w = cost_weights.shape
+    r, c = int(robot_rc[0]), int(robot_rc[1])
+    if not (0 <= r < h and 0 <= c < w):
+        return None
+    if np.isfinite(cost_weights[r, c]):
+        return r, c
+    return nearest_passable_cell(cost_weights, (r, c), START_SEARCH_RADIUS_CELLS)
+
+
+def reachable_mask(cost_weights: np.ndarray, robot_rc: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool: passable cells 8-connected to the robot (empty when no passable start cell is near the robot)."""
+    passable = passable_mask(cost_weights)
+    start = start_cell(cost_weights, robot_rc)
+    if start is None:
+        return np.zeros_like(passable)
+    _, labels = cv2.connectedComponents(passable.view(np.uint8), connectivity=8)
+    return labels == labels[start]
+
+
 def reachable_frontier_exists(observed: np.ndarray, cost_weights: np.ndarray, robot_rc: tuple[int, int]) -> bool:
     """True when a frontier cell, or a cell 8-adjacent to one, is joined to the robot through passable cells.
 
     Passable means a finite ``cost_weights`` entry; connectivity is 8-neighbour, as the
     navigator's grid search. A robot standing on an impassable cell (inflation can cover it)
-    starts from the nearest passable cell within the navigator's start-escape radius, see
-    :func:`senseexpo_gym.policies.path_costs.reachable_mask`.
+    starts from the nearest passable cell within the navigator's start-escape radius
+    (:func:`start_cell`).
     """
-    from senseexpo_gym.policies.path_costs import reachable_mask  # local import: policies depend on core, not back
-
     frontier = frontier_mask(observed)
     if not frontier.any():
         return False
@@ -191,6 +225,14 @@ def reachable_frontier_exists(observed: np.ndarray, cost_weights: np.ndarray, ro
 
 
 # ---------------------------------------------------------------------- helpers
+def check_cost_weights(cost_weights: np.ndarray) -> np.ndarray:
+    """``cost_weights`` as an array after checking it is a 2-D float map (a :class:`MapContentError` otherwise)."""
+    weights = np.asarray(cost_weights)
+    if weights.ndim != 2 or not np.issubdtype(weights.dtype, np.floating):
+        raise MapContentError(f"cost_weights must be a 2-D float array, got shape {weights.shape} dtype {weights.dtype}")
+    return weights
+
+
 def _check_codes(observed: np.ndarray) -> np.ndarray:
     observed = np.asarray(observed)
     if observed.ndim != 2:

@@ -2,7 +2,7 @@
 
 Examples::
 
-    senseexpo-bench --quick                                   # embedded procedural maps, about a minute
+    senseexpo-bench --quick                                   # embedded procedural maps, about a minute on 1 core
     senseexpo-bench --maps kth mrpb --workers 2 --out runs/paper
     senseexpo-bench --maps procedural:house:5 --policies nearest_frontier senseexpo_frontier --seeds 0 1 2
 
@@ -21,10 +21,13 @@ from senseexpo_gym.evaluation.plots import plot_all
 from senseexpo_gym.evaluation.runner import EvaluationConfig, evaluate, procedural_maps
 from senseexpo_gym.policies import POLICY_NAMES
 
-#: ``--quick``: three small procedural floors, every policy, one seed, 300 steps.
-QUICK_MAPS = 3
-QUICK_PRESET = "flat"
-QUICK_MAX_STEPS = 300
+#: ``--quick``: three procedural houses and two procedural office floors, every policy, one seed, 1000 steps.
+QUICK_MAX_STEPS = 1000
+
+
+def quick_maps() -> list:
+    """The ``--quick`` maps: embedded procedural floor plans (no data needed)."""
+    return procedural_maps(3, "house") + procedural_maps(2, "office")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -33,13 +36,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--policies", nargs="+", default=list(POLICY_NAMES), choices=POLICY_NAMES, help="policies to compare (default: all)")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0], help="episode seeds (env and policy)")
     parser.add_argument("--starts", nargs="+", type=int, help="published start indices (default: every published start of each map)")
-    parser.add_argument("--max-steps", type=int, default=1000, help="time steps before an episode is truncated")
+    parser.add_argument("--max-steps", type=int, default=QUICK_MAX_STEPS, help="time steps before an episode is truncated")
     parser.add_argument("--workers", type=int, default=1, help="parallel worker processes")
     parser.add_argument("--predictor", default=None, help="predictor name or checkpoint for the env (default: the env's)")
     parser.add_argument("--env-id", default="SenseExpo-v0", help="registered env id")
     parser.add_argument("--out", default="senseexpo-bench-results", help="output folder (episodes/, CSV and markdown tables, figures)")
     parser.add_argument("--reference", default=None, help="policy the time ratios are relative to (default nearest_frontier)")
-    parser.add_argument("--quick", action="store_true", help=f"{QUICK_MAPS} embedded procedural '{QUICK_PRESET}' floors, {QUICK_MAX_STEPS} steps (the default without --maps)")
+    parser.add_argument("--quick", action="store_true", help="3 procedural houses + 2 procedural offices, under a minute (the default without --maps)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return parser
 
@@ -48,8 +51,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``senseexpo-bench``; returns the process exit status."""
     args = build_parser().parse_args(argv)
     quick = args.quick or not args.maps
-    maps = procedural_maps(QUICK_MAPS, QUICK_PRESET) if quick else args.maps
-    max_steps = QUICK_MAX_STEPS if quick and args.max_steps == 1000 else args.max_steps
+    maps = quick_maps() if quick else args.maps
+    max_steps = args.max_steps
     env_overrides = {"predictor": args.predictor} if args.predictor else {}
     out = Path(args.out)
     try:

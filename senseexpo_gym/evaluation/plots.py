@@ -50,7 +50,7 @@ def plot_dataset(result: EvaluationResult, dataset: str, path: str | os.PathLike
             t = np.arange(curves.shape[1])
             line, = ax.plot(t, curves.mean(axis=0), label=f"{policy} (n={curves.shape[0]})")
             lo, hi = np.percentile(curves, [25, 75], axis=0)
-            ax.fill_between(t, lo, hi, color=line.get_color(), alpha=0.2, linewidth=0)
+            ax.fill_between(t, lo, hi, color=line.get_color(), alpha=0.12, linewidth=0)
         ax.set_xlabel("time step T")
         ax.set_ylabel(label)
         ax.set_ylim(0.0, 1.02)

@@ -96,8 +96,8 @@ class EpisodeJob:
 
 # ---------------------------------------------------------------------- map specs
 def procedural_maps(count: int, preset: str = "office", first_seed: int = 0) -> list[MapSpec]:
-    """``count`` embedded procedural floor plans (generator seeds ``first_seed`` ...)."""
-    return [MapSpec(f"{preset}-{s}", "procedural", {"map_source": "procedural", "floorplan_preset": preset, "map_pick": "fixed", "map_index": s})
+    """``count`` embedded procedural floor plans (generator seeds ``first_seed`` ...); dataset ``procedural-<preset>``."""
+    return [MapSpec(f"{preset}-{s}", f"procedural-{preset}", {"map_source": "procedural", "floorplan_preset": preset, "map_pick": "fixed", "map_index": s})
             for s in range(first_seed, first_seed + count)]
 
 

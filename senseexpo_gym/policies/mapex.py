@@ -243,7 +243,7 @@ class _ObservedWindows:
 
 
 def _torch_module_with_dropout(predictor: Predictor) -> Any | None:
-    """The torch module behind ``predictor`` when it has dropout layers, else None.
+    """The torch module behind ``predictor`` when it has dropout layers with p > 0, else None.
 
     A predictor can only wrap a torch module once torch is imported, so torch is not imported here.
     """
@@ -251,7 +251,9 @@ def _torch_module_with_dropout(predictor: Predictor) -> Any | None:
     if torch is None:
         return None
     for candidate in (predictor, *(getattr(predictor, a, None) for a in TORCH_MODULE_ATTRIBUTES)):
-        if isinstance(candidate, torch.nn.Module) and any(isinstance(m, torch.nn.modules.dropout._DropoutNd) for m in candidate.modules()):
+        if isinstance(candidate, torch.nn.Module) and any(
+            isinstance(m, torch.nn.modules.dropout._DropoutNd) and m.p > 0 for m in candidate.modules()
+        ):
             return candidate
     return None
 

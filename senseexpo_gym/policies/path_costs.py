@@ -5,49 +5,19 @@ Conventions match the navigator: a cell is passable when its weight is finite, m
 ``l * (w[a] + w[b]) / 2`` (the same rule as scikit-image's ``MCP_Geometric``), times
 ``resolution_m`` to give metres. The Dijkstra kernel is compiled with numba and stops as
 soon as the requested targets are settled, so goal selection does not pay for a whole-map pass.
+Reachability (:func:`reachable_mask`, :func:`start_cell`) lives in :mod:`senseexpo_gym.core.frontiers`,
+where the env's termination check uses it too; it is re-exported here.
 """
 
 from __future__ import annotations
 
 import heapq
 
-import cv2
 import numba
 import numpy as np
 
-from senseexpo_gym.errors import ConfigError, MapContentError
-from senseexpo_gym.robot.path_planner import DEFAULT_ESCAPE_RADIUS_CELLS, nearest_passable_cell
-
-#: How far (in cells) to look for a passable start when the robot's own cell is impassable (inflation can
-#: cover it): the navigator's start-escape radius, so policies and navigator agree on where the robot can go.
-START_SEARCH_RADIUS_CELLS = DEFAULT_ESCAPE_RADIUS_CELLS
-
-
-def passable_mask(cost_weights: np.ndarray) -> np.ndarray:
-    """(H, W) bool: cells the robot disk may occupy (finite weight)."""
-    return np.isfinite(_check_weights(cost_weights))
-
-
-def start_cell(cost_weights: np.ndarray, robot_rc: tuple[int, int]) -> tuple[int, int] | None:
-    """The robot's cell when passable, else the nearest passable cell within ``START_SEARCH_RADIUS_CELLS`` (None if none)."""
-    h, w = cost_weights.shape
-    r, c = int(robot_rc[0]), int(robot_rc[1])
-    if not (0 <= r < h and 0 <= c < w):
-        return None
-    if np.isfinite(cost_weights[r, c]):
-        return r, c
-    return nearest_passable_cell(cost_weights, (r, c), START_SEARCH_RADIUS_CELLS)
-
-
-def reachable_mask(cost_weights: np.ndarray, robot_rc: tuple[int, int]) -> np.ndarray:
-    """(H, W) bool: passable cells 8-connected to the robot (empty when no passable start cell is near the robot)."""
-    passable = passable_mask(cost_weights)
-    start = start_cell(cost_weights, robot_rc)
-    if start is None:
-        return np.zeros_like(passable)
-    _, labels = cv2.connectedComponents(passable.view(np.uint8), connectivity=8)
-    return labels == labels[start]
-
+from senseexpo_gym.errors import ConfigError
+from senseexpo_gym.core.frontiers import check_cost_weights, passable_mask, reachable_mask, start_cell
 
 def path_cost_field_m(
     cost_weights: np.ndarray,
@@ -132,7 +102,7 @@ _MODE_GAIN_PER_COST = 1  # stop when no target can beat the best gain / cost
 
 def _prepare(cost_weights: np.ndarray, robot_rc: tuple[int, int], resolution_m: float, targets_rc: np.ndarray | None):
     """Checked weights, the search start, and a flat int32 map cell -> target index (-1 elsewhere; last wins on duplicates)."""
-    weights = _check_weights(cost_weights)
+    weights = check_cost_weights(cost_weights)
     if not (isinstance(resolution_m, (int, float, np.floating)) and np.isfinite(resolution_m) and resolution_m > 0):
         raise ConfigError(f"resolution_m must be positive, got {resolution_m!r}")
     weights = np.ascontiguousarray(weights)
@@ -204,8 +174,4 @@ def _dijkstra(weights, h, w, start, target_of_cell, gains, mode, stop_after, min
     return dist
 
 
-def _check_weights(cost_weights: np.ndarray) -> np.ndarray:
-    weights = np.asarray(cost_weights)
-    if weights.ndim != 2 or not np.issubdtype(weights.dtype, np.floating):
-        raise MapContentError(f"cost_weights must be a 2-D float array, got shape {weights.shape} dtype {weights.dtype}")
-    return weights
+__all__ = ["best_gain_per_cost", "passable_mask", "path_cost_field_m", "path_costs_to_m", "reachable_mask", "start_cell"]

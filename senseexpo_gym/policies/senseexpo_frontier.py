@@ -51,7 +51,10 @@ class SenseExpoFrontierConfig(PolicyConfig):
         dbscan_eps_m: DBSCAN neighbourhood radius in metres.
         dbscan_min_samples: DBSCAN core-point threshold in points (itself included).
         distance_weight_m2_per_m: ``w`` of ``U = size - w * cost``: square metres of frontier
-            area one metre of travel is worth.
+            area one metre of travel is worth. The paper gives no value; 0.1 did best of
+            0.01 / 0.03 / 0.1 / 1.0 on procedural house floors (seeds 0-2, smoothing predictor).
+        dbscan_eps_m / dbscan_min_samples: the paper gives no values either; 0.3 m joins
+            frontier cells up to 3 cells apart at 0.1 m, and 3 points drop isolated specks.
     """
 
     free_below: float = PRED_FREE_BELOW

@@ -1,0 +1,205 @@
+"""Command-line entry points for the predictors: ``senseexpo-dataset``, ``senseexpo-train``, ``senseexpo-eval-predictor``.
+
+Each ``*_main(argv)`` parses its arguments, runs, and returns a process exit status (0 = ok,
+2 = bad input: a library error is printed as one line, no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+from senseexpo_gym.errors import SenseExpoError
+
+DEFAULT_DATASET_NAMES = {"train": "kth-train", "test": "kth-test", "houseexpo": "houseexpo-test"}
+
+
+def _fail(message: str) -> int:
+    print(f"error: {message}", file=sys.stderr)
+    return 2
+
+
+# --------------------------------------------------------------------------- senseexpo-dataset
+
+
+def dataset_main(argv: Sequence[str] | None = None) -> int:
+    """``senseexpo-dataset --split train|test|houseexpo --samples N [--out DIR] [--seed S]``: generate a local-window dataset."""
+    from senseexpo_gym.predictors.dataset import SPLITS, default_dataset_dir, generate_dataset, split_maps
+
+    parser = argparse.ArgumentParser(prog="senseexpo-dataset", description="Generate predictor training / test samples with the simulator.")
+    parser.add_argument("--split", choices=SPLITS, required=True, help="train: KTH XML training floors; test: KTH test floors; houseexpo: HouseExpo PNGs")
+    parser.add_argument("--samples", type=int, required=True, help="number of (window, label) pairs")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (default ~/.cache/senseexpo_gym/datasets/<split name>, or $SENSEEXPO_DATASETS/...)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--window-cells", type=int, default=256, help="window side in 0.1 m cells")
+    parser.add_argument("--shard-samples", type=int, default=500)
+    parser.add_argument("--data-root", type=Path, default=None, help="folder holding kth/ and houseexpo/ (default: $SENSEEXPO_DATA or ../shared/maps)")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    out = args.out if args.out is not None else default_dataset_dir(DEFAULT_DATASET_NAMES[args.split])
+    try:
+        manifest = generate_dataset(
+            split_maps(args.split, args.data_root), out, args.samples, args.seed, split=args.split,
+            window_cells=args.window_cells, shard_samples=args.shard_samples, progress=not args.no_progress,
+        )
+    except (SenseExpoError, ValueError, FileNotFoundError) as exc:
+        return _fail(str(exc))
+    print(f"{manifest['samples']} samples from {len(manifest['floors_used'])} floors in {manifest['generation_s']} s "
+          f"({manifest['samples_per_s']} samples/s) -> {out}")
+    return 0
+
+
+# --------------------------------------------------------------------------- senseexpo-train
+
+
+def _load_config_file(path: Path) -> dict[str, Any]:
+    from senseexpo_gym.errors import ConfigError
+
+    if not path.is_file():
+        raise ConfigError(f"training config file {path} does not exist")
+    text = path.read_text()
+    if path.suffix.lower() in (".yaml", ".yml"):
+        import yaml
+
+        values = yaml.safe_load(text)
+    else:
+        values = json.loads(text)
+    if not isinstance(values, dict):
+        raise ConfigError(f"training config file {path} must hold a mapping of TrainConfig fields")
+    return {key.replace("-", "_"): value for key, value in values.items()}
+
+
+def train_main(argv: Sequence[str] | None = None) -> int:
+    """``senseexpo-train [--config FILE] --data DIR --out FILE.pt [--arch senseexpo-s] ...``: train (or resume) a predictor."""
+    from senseexpo_gym.predictors.training import TrainConfig, train
+
+    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
+    parser = argparse.ArgumentParser(prog="senseexpo-train", description="Adversarial training of an occupancy predictor (resumes when <out>.resume.pt exists).")
+    parser.add_argument("--config", type=Path, default=None, help="JSON or YAML file of TrainConfig fields; flags override it")
+    parser.add_argument("--data", dest="data_dir", default=None, help="training dataset folder (senseexpo-dataset output)")
+    parser.add_argument("--val-data", dest="val_dir", default=None, help="validation dataset folder (PSNR / SSIM every --val-every steps)")
+    parser.add_argument("--out", default=None, help="model checkpoint to write (.pt)")
+    for name in ("arch", "steps", "time_budget_s", "batch_size", "lr", "disc_lr", "adv_weight", "resnet_pl_weight", "l1_weight",
+                 "seed", "val_every", "val_samples", "checkpoint_every", "num_threads", "device"):
+        kind = {"arch": str, "device": str, "steps": int, "batch_size": int, "seed": int, "val_every": int, "val_samples": int,
+                "checkpoint_every": int, "num_threads": int}.get(name, float)
+        parser.add_argument("--" + name.replace("_", "-"), dest=name, type=kind, default=None, help=f"default {fields[name].default!r}")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    try:
+        values = _load_config_file(args.config) if args.config is not None else {}
+        values.update({k: v for k, v in vars(args).items() if k in fields and v is not None})
+        if args.no_progress:
+            values["progress"] = False
+        missing = [name for name in ("data_dir", "out") if name not in values]
+        if missing:
+            return _fail(f"missing {', '.join('--data' if m == 'data_dir' else '--out' for m in missing)} (or the same keys in --config)")
+        unknown = sorted(set(values) - set(fields))
+        if unknown:
+            return _fail(f"unknown training config key(s) {unknown}; known: {sorted(fields)}")
+        result = train(TrainConfig(**values))
+    except (SenseExpoError, ValueError, FileNotFoundError) as exc:
+        return _fail(str(exc))
+    last = result.history[-1] if result.history else {}
+    print(f"trained {result.step} steps in {result.elapsed_s:.0f} s -> {result.checkpoint}"
+          + (f"; last validation PSNR {last['psnr']:.3f} dB, SSIM {last['ssim']:.4f}" if last else ""))
+    return 0
+
+
+# --------------------------------------------------------------------------- senseexpo-eval-predictor
+
+
+def evaluate_predictors(specs: Sequence[str], data_dir: str | Path, limit: int | None = None, with_perceptual: bool = True) -> list[dict[str, Any]]:
+    """One Table-I-style row per predictor spec (registered name or checkpoint path) on a dataset folder."""
+    import numpy as np
+
+    from senseexpo_gym.predictors.dataset import load_split_arrays
+    from senseexpo_gym.predictors.metrics import LPIPS, psnr, pretrained_fid, ssim
+    from senseexpo_gym.predictors.nets import count_parameters
+    from senseexpo_gym.predictors.registry import make_predictor
+
+    windows, labels = load_split_arrays(data_dir, limit=limit)
+    lpips_alex = lpips_note = None
+    if with_perceptual:
+        try:
+            lpips_alex = LPIPS.pretrained("alex")
+        except (SenseExpoError, FileNotFoundError, ImportError) as exc:
+            lpips_note = "n/a (weights absent)"
+    rows = []
+    for spec in specs:
+        predictor = make_predictor(spec)
+        model = getattr(predictor, "model", None)
+        predictions = np.concatenate([predictor(windows[i : i + 16]) for i in range(0, len(windows), 16)])
+        row: dict[str, Any] = {
+            "predictor": spec,
+            "params": count_parameters(model) if model is not None else 0,
+            "samples": len(windows),
+            "psnr": float(psnr(predictions, labels)),
+            "ssim": float(ssim(predictions, labels)),
+        }
+        if lpips_alex is not None:
+            row["lpips_alex"] = float(lpips_alex(predictions, labels))
+            try:
+                row["fid"] = float(pretrained_fid(predictions, labels))
+            except (SenseExpoError, FileNotFoundError, ImportError):
+                row["fid"] = "n/a (weights absent)"
+        else:
+            row["lpips_alex"] = row["fid"] = lpips_note or "n/a (not computed)"
+        rows.append(row)
+    return rows
+
+
+def _cell(value: Any) -> str:
+    if isinstance(value, float):
+        return "inf" if math.isinf(value) else f"{value:.4f}" if abs(value) < 10 else f"{value:.3f}"
+    if isinstance(value, int) and value > 10_000:
+        return f"{value / 1e6:.2f}M"
+    return str(value)
+
+
+def rows_to_markdown(rows: Sequence[dict[str, Any]], title: str = "") -> str:
+    """The rows as a markdown table (columns: predictor, params, samples, PSNR, SSIM, LPIPS-Alex, FID)."""
+    columns = ["predictor", "params", "samples", "psnr", "ssim", "lpips_alex", "fid"]
+    header = ["Predictor", "Params", "Samples", "PSNR (dB)", "SSIM", "LPIPS (Alex)", "FID"]
+    lines = ([f"### {title}", ""] if title else []) + ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(_cell(row.get(c, "")) for c in columns) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def eval_main(argv: Sequence[str] | None = None) -> int:
+    """``senseexpo-eval-predictor --checkpoints a.pt senseexpo-s ... --data DIR [--out PREFIX]``: a Table-I-style comparison."""
+    parser = argparse.ArgumentParser(prog="senseexpo-eval-predictor", description="PSNR / SSIM (/ LPIPS / FID when weights exist) of predictors on a dataset.")
+    parser.add_argument("--checkpoints", nargs="+", required=True, help="checkpoint paths or registered names (senseexpo-s, unet-s, smoothing, none, ...)")
+    parser.add_argument("--data", required=True, help="dataset folder (senseexpo-dataset output)")
+    parser.add_argument("--limit", type=int, default=None, help="use only the first N samples")
+    parser.add_argument("--out", type=Path, default=None, help="write PREFIX.md and PREFIX.csv")
+    parser.add_argument("--no-perceptual", action="store_true", help="skip LPIPS / FID")
+    parser.add_argument("--num-threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    import torch
+
+    torch.set_num_threads(args.num_threads)
+    try:
+        rows = evaluate_predictors(args.checkpoints, args.data, args.limit, with_perceptual=not args.no_perceptual)
+    except (SenseExpoError, ValueError, FileNotFoundError) as exc:
+        return _fail(str(exc))
+    table = rows_to_markdown(rows, title=f"{args.data}")
+    print(table)
+    if args.out is not None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        Path(str(args.out) + ".md").write_text(table)
+        with open(str(args.out) + ".csv", "w", newline="") as stream:
+            writer = csv.DictWriter(stream, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(train_main())

@@ -1,0 +1,378 @@
+"""Local-map training / test samples for the predictors, generated with the library's own simulator.
+
+Following the paper (Sec. Model Training, after the KTH collection procedure): a robot is driven
+through real floors from random start poses by a simple exploring driver (it keeps heading to
+a randomly chosen frontier region's centroid) and, at random time steps, one sample is recorded:
+
+* ``window``: the (3, S, S) binary observed window around the robot (free / uncertain /
+  obstacle, as :meth:`BeliefMap.local_window_into` encodes it; 0.1 m cells);
+* ``label``: the (S, S) ground-truth occupancy of the same window, 1 = not free (wall,
+  unknown or off the map), 0 = free.
+
+Splits (:data:`SPLITS`): ``train`` = the KTH XML floors that are not test floors
+(:func:`~senseexpo_gym.loaders.kth_xml_training_floors`), ``test`` = the KTH test floors under
+``kth/grids/``, ``houseexpo`` = the HouseExpo PNGs (cross-domain test).
+
+Storage (outside the repository; default ``~/.cache/senseexpo_gym/datasets/<name>/``, or
+``$SENSEEXPO_DATASETS/<name>/``): shards ``shard_00000.npz`` holding ``np.packbits`` of the
+windows (N, 3, S, S/8) and labels (N, S, S/8) along the last axis, plus per-sample ``floor``
+indices and ``centre_rc``; every shard and ``manifest.json`` (counts, floors, seed,
+resolution, window size, generation speed) is written atomically. Same seed, same maps, same
+arguments: byte-identical shards.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator, Sequence
+
+import numpy as np
+
+from senseexpo_gym.core.frontiers import frontier_regions
+from senseexpo_gym.core.grid import FREE, OccupancyGrid
+from senseexpo_gym.errors import ConfigError, MapFormatError, MapNotFoundError
+
+DATASET_FORMAT = "senseexpo_gym.predictor_dataset"
+DATASET_FORMAT_VERSION = 1
+MANIFEST_NAME = "manifest.json"
+DATASETS_ENV_VAR = "SENSEEXPO_DATASETS"
+SPLITS = ("train", "test", "houseexpo")
+RESOLUTION_M = 0.1
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    """How the exploring driver behaves and when it records samples.
+
+    Attributes:
+        record_probability: chance that a step (after the first) records a sample.
+        samples_per_episode: an episode ends once it recorded this many samples ...
+        max_steps_per_episode: ... or after this many steps.
+        goal_patience_steps: a new frontier goal is drawn after this many steps on one goal
+            (also when the goal is reached or unreachable).
+        min_frontier_cells: frontier regions smaller than this are not chosen as goals.
+    """
+
+    record_probability: float = 0.3
+    samples_per_episode: int = 24
+    max_steps_per_episode: int = 200
+    goal_patience_steps: int = 25
+    min_frontier_cells: int = 4
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.record_probability <= 1.0:
+            raise ConfigError(f"DriverConfig.record_probability must be in (0, 1], got {self.record_probability!r}")
+        for name in ("samples_per_episode", "max_steps_per_episode", "goal_patience_steps", "min_frontier_cells"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
+                raise ConfigError(f"DriverConfig.{name} must be an int >= 1, got {getattr(self, name)!r}")
+
+
+def default_dataset_dir(name: str) -> Path:
+    """``$SENSEEXPO_DATASETS/<name>`` if that variable is set, else ``~/.cache/senseexpo_gym/datasets/<name>``."""
+    base = os.environ.get(DATASETS_ENV_VAR)
+    root = Path(base).expanduser() if base else Path.home() / ".cache" / "senseexpo_gym" / "datasets"
+    return root / name
+
+
+def split_maps(split: str, root: str | os.PathLike | None = None) -> list[Path]:
+    """The map paths a split draws from (train: KTH XML training floors; test: KTH test floors; houseexpo: HouseExpo PNGs)."""
+    from senseexpo_gym.loaders import kth_xml_training_floors, list_collection
+
+    if split == "train":
+        return kth_xml_training_floors(root)
+    if split == "test":
+        return list_collection("kth", root)
+    if split == "houseexpo":
+        return list_collection("houseexpo", root)
+    raise ConfigError(f"unknown dataset split {split!r}; known: {', '.join(SPLITS)}")
+
+
+def floor_name(path: Path) -> str:
+    """The floor's name as the test-split rule compares it: a KTH grid folder's name, else the file stem."""
+    return path.name if path.is_dir() else path.stem
+
+
+def ground_truth_window(grid: OccupancyGrid, centre_rc: tuple[int, int], out: np.ndarray) -> np.ndarray:
+    """Fill the uint8 (S, S) ``out`` with 1 where the ground truth around ``centre_rc`` is not free (off-map = 1)."""
+    s = out.shape[0]
+    h, w = grid.shape
+    r0, c0 = int(centre_rc[0]) - s // 2, int(centre_rc[1]) - s // 2
+    out.fill(1)
+    rr0, rr1, cc0, cc1 = max(r0, 0), min(r0 + s, h), max(c0, 0), min(c0 + s, w)
+    if rr0 < rr1 and cc0 < cc1:
+        out[rr0 - r0 : rr1 - r0, cc0 - c0 : cc1 - c0] = grid.cells[rr0:rr1, cc0:cc1] != FREE
+    return out
+
+
+def _action_for_cell(grid: OccupancyGrid, row: float, col: float) -> np.ndarray:
+    """The env action (normalised goal in [-1, 1]^2) that commands the centre of cell (row, col)."""
+    h, w = grid.shape
+    x_m, y_m = grid.cell_to_world(row + 0.5, col + 0.5)
+    ax = 2.0 * (x_m - grid.origin_m[0]) / (w * grid.resolution_m) - 1.0
+    ay = 2.0 * (y_m - grid.origin_m[1]) / (h * grid.resolution_m) - 1.0
+    return np.clip(np.array([ax, ay], dtype=np.float32), -1.0, 1.0)
+
+
+class _FloorSimulator:
+    """One floor's exploration env, reused across episodes (loading a floor is the slow part)."""
+
+    def __init__(self, path: Path, window_cells: int, driver: DriverConfig) -> None:
+        from senseexpo_gym.envs.exploration_env import ExplorationEnv
+
+        self.path = path
+        self.driver = driver
+        self.env = ExplorationEnv(
+            map_source="file", map_path=str(path), predictor="none", window_cells=window_cells,
+            start_mode="random", resolution_m=RESOLUTION_M, predict_every_steps=10**9,
+            max_steps=driver.max_steps_per_episode + 1,
+        )
+        self.env.reset(seed=0)  # loads the floor now, so a floor the library rejects fails here, before any sample
+
+    def episode(self, seed: int, rng: np.random.Generator, window_buf: np.ndarray, label_buf: np.ndarray) -> Iterator[tuple[int, int]]:
+        """Run one exploring episode; at each recorded step fill the buffers and yield the robot cell."""
+        env, driver = self.env, self.driver
+        env.reset(seed=seed)
+        grid = env.grid
+        recorded, since_goal, action = 0, driver.goal_patience_steps, None
+        for _ in range(driver.max_steps_per_episode):
+            if action is None or since_goal >= driver.goal_patience_steps:
+                action = self._frontier_goal(grid, rng)
+                if action is None:
+                    return
+                since_goal = 0
+            _, _, terminated, truncated, info = env.step(action)
+            since_goal += 1
+            if info["goal_reached"] or info["goal_unreachable"]:
+                since_goal = driver.goal_patience_steps
+            if rng.random() < driver.record_probability:
+                centre = grid.cell_of(env._body.pose.x_m, env._body.pose.y_m)
+                env._belief.local_window_into(centre, window_buf)
+                ground_truth_window(grid, centre, label_buf)
+                yield centre
+                recorded += 1
+                if recorded >= driver.samples_per_episode:
+                    return
+            if terminated or truncated:
+                return
+
+    def _frontier_goal(self, grid: OccupancyGrid, rng: np.random.Generator) -> np.ndarray | None:
+        regions = frontier_regions(self.env._belief.observed, min_size_cells=self.driver.min_frontier_cells)
+        if regions.count == 0:
+            return None
+        members = regions.members_rc(int(rng.integers(regions.count)))
+        row, col = members[int(rng.integers(len(members)))]  # a frontier cell itself: the centroid may lie in a wall
+        return _action_for_cell(grid, float(row), float(col))
+
+
+def _write_atomic(path: Path, write: Any, suffix: str) -> None:
+    """Call ``write(stream)`` on a temporary file next to ``path``, then move it over ``path``."""
+    handle, temp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    try:
+        with os.fdopen(handle, "wb") as stream:
+            write(stream)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(temp_name, path)
+    except BaseException:
+        Path(temp_name).unlink(missing_ok=True)
+        raise
+
+
+def pack_samples(windows: np.ndarray, labels: np.ndarray) -> dict[str, np.ndarray]:
+    """Bit-pack binary (N, 3, S, S) windows and (N, S, S) labels along their last axis."""
+    return {"windows_bits": np.packbits(windows.astype(bool), axis=-1), "labels_bits": np.packbits(labels.astype(bool), axis=-1)}
+
+
+def unpack_samples(windows_bits: np.ndarray, labels_bits: np.ndarray, window_cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse of :func:`pack_samples`: float32 (N, 3, S, S) windows and (N, S, S) labels in {0, 1}."""
+    windows = np.unpackbits(windows_bits, axis=-1, count=window_cells).astype(np.float32)
+    labels = np.unpackbits(labels_bits, axis=-1, count=window_cells).astype(np.float32)
+    return windows, labels
+
+
+def _write_shard(path: Path, windows: np.ndarray, labels: np.ndarray, floors: np.ndarray, centres: np.ndarray) -> None:
+    arrays = pack_samples(windows, labels) | {"floor": floors.astype(np.int32), "centre_rc": centres.astype(np.int32)}
+    _write_atomic(path, lambda stream: np.savez_compressed(stream, **arrays), ".npz.tmp")
+
+
+def write_manifest(out_dir: Path, manifest: dict[str, Any]) -> Path:
+    """Write ``manifest.json`` into ``out_dir`` atomically."""
+    path = out_dir / MANIFEST_NAME
+    _write_atomic(path, lambda stream: stream.write(json.dumps(manifest, indent=2).encode()), ".json.tmp")
+    return path
+
+
+def generate_dataset(
+    maps: Sequence[Path],
+    out_dir: str | os.PathLike,
+    samples: int,
+    seed: int,
+    split: str = "custom",
+    window_cells: int = 256,
+    shard_samples: int = 500,
+    driver: DriverConfig = DriverConfig(),
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Drive exploring episodes on ``maps`` (a random floor and start per episode) until ``samples`` are stored in ``out_dir``.
+
+    Returns the manifest (also written to ``out_dir/manifest.json``). Deterministic for a seed.
+    """
+    maps = [Path(p) for p in maps]
+    if not maps:
+        raise ConfigError("generate_dataset needs at least one map path")
+    if not (isinstance(samples, int) and samples >= 1):
+        raise ConfigError(f"samples must be an int >= 1, got {samples!r}")
+    if not (isinstance(window_cells, int) and window_cells >= 16 and window_cells % 16 == 0):
+        raise ConfigError(f"window_cells must be a multiple of 16 (>= 16), got {window_cells!r}")
+    if not (isinstance(shard_samples, int) and shard_samples >= 1):
+        raise ConfigError(f"shard_samples must be an int >= 1, got {shard_samples!r}")
+    out = Path(out_dir).expanduser()
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in out.glob("shard_*.npz"):
+        stale.unlink()
+    rng = np.random.default_rng(seed)
+    simulators: dict[int, _FloorSimulator] = {}
+    unusable: dict[str, str] = {}
+    s = window_cells
+    windows = np.zeros((shard_samples, 3, s, s), np.float32)
+    labels = np.zeros((shard_samples, s, s), np.uint8)
+    floors = np.zeros(shard_samples, np.int32)
+    centres = np.zeros((shard_samples, 2), np.int32)
+    window_buf, label_buf = np.zeros((3, s, s), np.float32), np.zeros((s, s), np.uint8)
+    per_floor = np.zeros(len(maps), np.int64)
+    shards: list[dict[str, Any]] = []
+    stored, in_shard, episodes = 0, 0, 0
+    bar = _progress_bar(samples, f"dataset {split}", progress)
+    started = time.perf_counter()
+    while stored < samples:
+        if len(unusable) == len(maps):
+            raise MapFormatError(f"no usable map among {len(maps)}: " + "; ".join(f"{k}: {v}" for k, v in list(unusable.items())[:3]))
+        index = int(rng.integers(len(maps)))
+        episode_seed = int(rng.integers(2**31))
+        if str(maps[index]) in unusable:
+            continue
+        if index not in simulators:
+            try:
+                simulators[index] = _FloorSimulator(maps[index], window_cells, driver)
+            except (ValueError, FileNotFoundError) as exc:  # library map errors: a floor without room for the robot...
+                unusable[str(maps[index])] = str(exc)
+                continue
+        episodes += 1
+        for centre in simulators[index].episode(episode_seed, rng, window_buf, label_buf):
+            windows[in_shard], labels[in_shard] = window_buf, label_buf
+            floors[in_shard], centres[in_shard] = index, centre
+            in_shard += 1
+            stored += 1
+            per_floor[index] += 1
+            bar.update(1)
+            if in_shard == shard_samples or stored == samples:
+                name = f"shard_{len(shards):05d}.npz"
+                _write_shard(out / name, windows[:in_shard], labels[:in_shard], floors[:in_shard], centres[:in_shard])
+                shards.append({"file": name, "samples": in_shard})
+                in_shard = 0
+            if stored == samples:
+                break
+    bar.close()
+    elapsed_s = time.perf_counter() - started
+    used = [i for i in range(len(maps)) if per_floor[i] > 0]
+    manifest = {
+        "format": DATASET_FORMAT,
+        "format_version": DATASET_FORMAT_VERSION,
+        "split": split,
+        "seed": int(seed),
+        "samples": stored,
+        "window_cells": s,
+        "resolution_m": RESOLUTION_M,
+        "label": "1 = ground truth not free (wall, unknown, off-map), 0 = free",
+        "window_channels": ["free", "uncertain", "obstacle"],
+        "shards": shards,
+        "floors": [floor_name(p) for p in maps],
+        "floor_paths": [str(p) for p in maps],
+        "floor_sample_counts": [int(c) for c in per_floor],
+        "floors_used": [floor_name(maps[i]) for i in used],
+        "unusable_floors": unusable,
+        "episodes": episodes,
+        "driver": {k: getattr(driver, k) for k in driver.__dataclass_fields__},
+        "generation_s": round(elapsed_s, 2),
+        "samples_per_s": round(stored / max(elapsed_s, 1e-9), 2),
+    }
+    write_manifest(out, manifest)
+    return manifest
+
+
+def _progress_bar(total: int, description: str, enabled: bool) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=description, unit="sample", disable=not enabled, dynamic_ncols=True)
+
+
+def read_manifest(data_dir: str | os.PathLike) -> dict[str, Any]:
+    """The manifest of a dataset folder, format-checked; raises a clear error for a missing or foreign folder."""
+    path = Path(data_dir).expanduser() / MANIFEST_NAME
+    if not path.is_file():
+        raise MapNotFoundError(f"dataset folder {path.parent} has no {MANIFEST_NAME} (create it with senseexpo-dataset)")
+    try:
+        manifest = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise MapFormatError(f"{path}: not valid JSON ({exc})") from exc
+    if not isinstance(manifest, dict) or manifest.get("format") != DATASET_FORMAT:
+        raise MapFormatError(f"{path}: not a senseexpo_gym predictor dataset manifest (no 'format': {DATASET_FORMAT!r})")
+    if manifest.get("format_version") != DATASET_FORMAT_VERSION:
+        raise MapFormatError(f"{path}: format version {manifest.get('format_version')!r}; this library reads {DATASET_FORMAT_VERSION}")
+    return manifest
+
+
+def load_split_arrays(data_dir: str | os.PathLike, limit: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """All (or the first ``limit``) samples of a dataset folder, unpacked: float32 windows (N, 3, S, S), labels (N, S, S)."""
+    dataset = WindowDataset(data_dir)
+    n = len(dataset) if limit is None else min(limit, len(dataset))
+    windows, labels = unpack_samples(dataset.windows_bits[:n], dataset.labels_bits[:n], dataset.window_cells)
+    return windows, labels
+
+
+class WindowDataset:
+    """A torch-style map dataset over a folder of shards, kept bit-packed in memory (32 KB per 256-cell sample).
+
+    ``dataset[i]`` returns ``(window float32 (3, S, S), label float32 (1, S, S))`` as torch tensors.
+    """
+
+    def __init__(self, data_dir: str | os.PathLike) -> None:
+        self.data_dir = Path(data_dir).expanduser()
+        self.manifest = read_manifest(self.data_dir)
+        self.window_cells = int(self.manifest["window_cells"])
+        windows, labels = [], []
+        for shard in self.manifest["shards"]:
+            path = self.data_dir / shard["file"]
+            if not path.is_file():
+                raise MapNotFoundError(f"dataset {self.data_dir}: shard {shard['file']} listed in the manifest is missing")
+            try:
+                with np.load(path) as archive:
+                    windows.append(archive["windows_bits"])
+                    labels.append(archive["labels_bits"])
+            except (OSError, KeyError, ValueError) as exc:
+                raise MapFormatError(f"dataset shard {path} cannot be read ({type(exc).__name__}: {exc})") from exc
+            if len(windows[-1]) != shard["samples"]:
+                raise MapFormatError(f"dataset shard {path} holds {len(windows[-1])} samples, the manifest says {shard['samples']}")
+        self.windows_bits = np.concatenate(windows) if windows else np.zeros((0, 3, self.window_cells, self.window_cells // 8), np.uint8)
+        self.labels_bits = np.concatenate(labels) if labels else np.zeros((0, self.window_cells, self.window_cells // 8), np.uint8)
+
+    def __len__(self) -> int:
+        return int(self.windows_bits.shape[0])
+
+    def __getitem__(self, index: int) -> tuple[Any, Any]:
+        import torch
+
+        window, label = unpack_samples(self.windows_bits[index : index + 1], self.labels_bits[index : index + 1], self.window_cells)
+        return torch.from_numpy(window[0]), torch.from_numpy(label)
+
+    def batch(self, indices: np.ndarray) -> tuple[Any, Any]:
+        """The samples at ``indices`` as one (B, 3, S, S) / (B, 1, S, S) tensor pair (faster than a DataLoader here)."""
+        import torch
+
+        window, label = unpack_samples(self.windows_bits[indices], self.labels_bits[indices], self.window_cells)
+        return torch.from_numpy(window), torch.from_numpy(label[:, None])

@@ -1,0 +1,53 @@
+"""The shipped predictor checkpoints, registered by name: ``"senseexpo-s"`` (SenseExpoNet-S) and ``"unet-s"`` (U-Net-S).
+
+The files live in the package (``senseexpo_gym/predictors/weights/``, see ``MODEL_CARD.md``
+there) and are found with :mod:`importlib.resources`, so they work offline on a fresh install.
+Importing this module registers the names with
+:func:`~senseexpo_gym.predictors.registry.register_predictor`; torch is imported only when a
+predictor is built.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+from senseexpo_gym.errors import PredictorError
+from senseexpo_gym.predictors.base import Predictor
+from senseexpo_gym.predictors.registry import register_predictor
+
+WEIGHTS_PACKAGE = "senseexpo_gym.predictors"
+WEIGHTS_FOLDER = "weights"
+
+#: Registered name -> (checkpoint file in the weights folder, architecture it must hold).
+PRETRAINED: dict[str, tuple[str, str]] = {
+    "senseexpo-s": ("senseexpo_s.pt", "senseexpo_net"),
+    "unet-s": ("unet_s.pt", "unet"),
+}
+
+
+def pretrained_checkpoint_path(name: str) -> Path:
+    """Filesystem path of the shipped checkpoint registered as ``name``; a clear error when it is not installed."""
+    if name not in PRETRAINED:
+        raise PredictorError(f"no shipped checkpoint named {name!r}; shipped: {sorted(PRETRAINED)}")
+    filename, _ = PRETRAINED[name]
+    resource = resources.files(WEIGHTS_PACKAGE).joinpath(WEIGHTS_FOLDER, filename)
+    if not resource.is_file():
+        raise PredictorError(f"shipped checkpoint {filename!r} for predictor {name!r} is missing from the installed package ({resource})")
+    return Path(str(resource))
+
+
+def load_pretrained(name: str, device: str = "cpu") -> Predictor:
+    """The shipped predictor ``name`` as a :class:`~senseexpo_gym.predictors.torch_predictor.TorchPredictor`."""
+    from senseexpo_gym.predictors.torch_predictor import TorchPredictor
+
+    _, arch = PRETRAINED.get(name, (None, None))
+    return TorchPredictor.from_checkpoint(pretrained_checkpoint_path(name), device=device, name=name, expected_arch=arch)
+
+
+def _register_all() -> None:
+    for registered_name in PRETRAINED:
+        register_predictor(registered_name, lambda n=registered_name: load_pretrained(n))
+
+
+_register_all()

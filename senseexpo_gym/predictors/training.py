@@ -1,0 +1,365 @@
+"""Adversarial training of the occupancy predictors (paper Sec. Model Training).
+
+``L_total = w1 * L_adv + w2 * L_ResNetPL + w3 * L_1`` for the generator:
+
+* ``L_adv``: vanilla (non-saturating) BCE GAN loss from the conditional
+  :class:`~senseexpo_gym.predictors.nets.PatchDiscriminator` (input: observed window + real
+  label or predicted probabilities), both the generator's and the discriminator's terms
+  **masked to the uncertain part of the window** (the mask is average-pooled to the
+  discriminator's patch grid and the BCE is averaged with it as weights).
+* ``L_ResNetPL``: needs the ADE20k dilated ResNet50 encoder weights at
+  ``$SENSEEXPO_WEIGHTS/ade20k_resnet50dilated_encoder.pth``. This version does **not**
+  implement that term: training always runs without it, warns once, and records
+  ``resnet_pl: False`` in the checkpoint (see :func:`resnet_pl_available` for the reason given).
+* ``L_1``: mean absolute error between the predicted probabilities and the 0/1 label over the
+  **whole window** (the metrics, PSNR / SSIM, are computed over the whole window too).
+
+Defaults (the paper gives no weights): w1 = 0.1, w2 = 30 (LaMa's ResNetPL weight; unused),
+w3 = 1; Adam (beta1 0.5, beta2 0.999), generator lr 1e-3, discriminator lr 2e-4.
+
+Outputs: ``out`` is a model checkpoint (:func:`~senseexpo_gym.predictors.checkpoint.save_checkpoint`,
+loadable by :class:`~senseexpo_gym.predictors.torch_predictor.TorchPredictor`), and
+``<out>.resume.pt`` the full training state (generator, discriminator, optimizers, step, RNG
+states, elapsed time), both written atomically every ``checkpoint_every`` steps; a run
+started again with the same ``out`` resumes from that state.
+
+Threads: ``num_threads`` (default 1) is applied with ``torch.set_num_threads``. On a shared
+CPU, start the process with ``OMP_WAIT_POLICY=PASSIVE``: with 2 busy-waiting OpenMP threads
+on a loaded machine torch was measured 20-40x slower than with 1.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import os
+import tempfile
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from senseexpo_gym.errors import ConfigError, PredictorError
+from senseexpo_gym.predictors.base import UNCERTAIN_CHANNEL
+from senseexpo_gym.predictors.checkpoint import save_checkpoint
+from senseexpo_gym.predictors.dataset import WindowDataset, load_split_arrays
+from senseexpo_gym.predictors.metrics import WEIGHTS_ENV, psnr, ssim
+from senseexpo_gym.predictors.nets import (
+    DiscriminatorConfig,
+    LamaConfig,
+    OccupancyNet,
+    PatchDiscriminator,
+    SenseExpoNetConfig,
+    UNetConfig,
+    build_network,
+    count_parameters,
+)
+
+log = logging.getLogger(__name__)
+
+RESNET_PL_WEIGHTS_FILE = "ade20k_resnet50dilated_encoder.pth"
+RESUME_SUFFIX = ".resume.pt"
+_ARCH_FAMILIES = {"senseexpo": ("senseexpo_net", SenseExpoNetConfig), "unet": ("unet", UNetConfig), "lama": ("lama", LamaConfig)}
+_resnet_pl_warned = False
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run (every field is a CLI flag / config-file key of ``senseexpo-train``).
+
+    ``arch`` is ``<family>-<size>``: senseexpo-s|m|l, unet-s|m|l, lama-s|m|l. Training stops
+    after ``steps`` generator steps or ``time_budget_s`` seconds of training (cumulative over
+    resumes), whichever comes first.
+    """
+
+    data_dir: str
+    out: str
+    arch: str = "senseexpo-s"
+    val_dir: str | None = None
+    steps: int = 1000
+    time_budget_s: float | None = None
+    batch_size: int = 8
+    lr: float = 1e-3
+    disc_lr: float = 2e-4
+    adv_weight: float = 0.1
+    resnet_pl_weight: float = 30.0
+    l1_weight: float = 1.0
+    seed: int = 0
+    val_every: int = 200
+    val_samples: int = 64
+    checkpoint_every: int = 100
+    num_threads: int = 1
+    device: str = "auto"
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        def bad(name: str, why: str) -> ConfigError:
+            return ConfigError(f"TrainConfig.{name} = {getattr(self, name)!r}: {why}")
+
+        parse_arch(self.arch)
+        for name in ("steps", "batch_size", "val_every", "val_samples", "checkpoint_every", "num_threads"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+                raise bad(name, "must be an int >= 1")
+        for name in ("lr", "disc_lr"):
+            if not (isinstance(getattr(self, name), (int, float)) and getattr(self, name) > 0):
+                raise bad(name, "must be a positive number")
+        for name in ("adv_weight", "resnet_pl_weight", "l1_weight"):
+            if not (isinstance(getattr(self, name), (int, float)) and math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise bad(name, "must be a finite number >= 0")
+        if self.time_budget_s is not None and not self.time_budget_s > 0:
+            raise bad("time_budget_s", "must be a positive number of seconds or None")
+        if self.device not in ("auto", "cpu", "cuda") and not self.device.startswith("cuda:"):
+            raise bad("device", "must be 'auto', 'cpu', 'cuda' or 'cuda:N'")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict of the fields (stored in checkpoints as the recipe)."""
+        return dataclasses.asdict(self)
+
+
+def parse_arch(arch: str) -> tuple[str, Any]:
+    """``"senseexpo-s"`` -> ``("senseexpo_net", SenseExpoNetConfig preset S)``; a clear error for unknown names."""
+    family, _, size = str(arch).rpartition("-")
+    if family not in _ARCH_FAMILIES or size.upper() not in _ARCH_FAMILIES[family][1].SIZE_PRESETS:
+        known = [f"{f}-{s.lower()}" for f, (_, cfg) in _ARCH_FAMILIES.items() for s in cfg.SIZE_PRESETS]
+        raise ConfigError(f"unknown architecture {arch!r}; known: {', '.join(known)}")
+    arch_name, config_class = _ARCH_FAMILIES[family]
+    return arch_name, config_class
+
+
+def build_generator(arch: str, window_cells: int) -> OccupancyNet:
+    """The untrained predictor network named ``arch`` for windows of ``window_cells``."""
+    arch_name, config_class = parse_arch(arch)
+    size = arch.rpartition("-")[2].upper()
+    overrides = {"window_cells": window_cells} if "window_cells" in config_class.__dataclass_fields__ else {}
+    return build_network(arch_name, config_class.for_size(size, **overrides))
+
+
+def resnet_pl_available() -> tuple[bool, str]:
+    """Whether the ResNetPL term can be used, and why not. Always False in this version (the term is not implemented)."""
+    folder = os.environ.get(WEIGHTS_ENV)
+    path = Path(folder) / RESNET_PL_WEIGHTS_FILE if folder else None
+    if path is None or not path.is_file():
+        return False, f"ResNetPL weights absent (place {RESNET_PL_WEIGHTS_FILE} in ${WEIGHTS_ENV})"
+    return False, f"ResNetPL weights found at {path}, but this version does not implement the ResNetPL loss"
+
+
+def _warn_resnet_pl_once(reason: str) -> None:
+    global _resnet_pl_warned
+    if not _resnet_pl_warned:
+        warnings.warn(f"training without the ResNetPL perceptual loss: {reason}", RuntimeWarning, stacklevel=3)
+        _resnet_pl_warned = True
+
+
+def unknown_patch_weights(windows: torch.Tensor, stride: int) -> torch.Tensor:
+    """Fraction of uncertain cells under each discriminator patch, (N, 1, S/stride, S/stride)."""
+    return F.avg_pool2d(windows[:, UNCERTAIN_CHANNEL : UNCERTAIN_CHANNEL + 1], stride)
+
+
+def masked_bce(logits: torch.Tensor, target_real: bool, weights: torch.Tensor) -> torch.Tensor:
+    """BCE-with-logits against all-real / all-fake targets, averaged with ``weights`` (0 when the weights are all 0)."""
+    target = torch.ones_like(logits) if target_real else torch.zeros_like(logits)
+    per_patch = F.binary_cross_entropy_with_logits(logits, target, reduction="none")
+    return (per_patch * weights).sum() / weights.sum().clamp_min(1e-6)
+
+
+def generator_losses(
+    generator: OccupancyNet, discriminator: PatchDiscriminator, windows: torch.Tensor, labels: torch.Tensor, config: TrainConfig
+) -> tuple[torch.Tensor, torch.Tensor, dict[str, float]]:
+    """(total generator loss, detached probabilities, loss terms) for one batch."""
+    probabilities = torch.sigmoid(generator(windows))
+    l1 = (probabilities - labels).abs().mean()
+    total = config.l1_weight * l1
+    terms = {"l1": float(l1.detach())}
+    if config.adv_weight > 0:
+        weights = unknown_patch_weights(windows, discriminator.output_stride)
+        adv = masked_bce(discriminator(windows, probabilities), True, weights)
+        total = total + config.adv_weight * adv
+        terms["adv_g"] = float(adv.detach())
+    terms["total"] = float(total.detach())
+    return total, probabilities.detach(), terms
+
+
+def discriminator_loss(discriminator: PatchDiscriminator, windows: torch.Tensor, labels: torch.Tensor, fake: torch.Tensor) -> torch.Tensor:
+    """Vanilla BCE discriminator loss (real labels vs detached predictions), masked to uncertain cells."""
+    weights = unknown_patch_weights(windows, discriminator.output_stride)
+    return 0.5 * (masked_bce(discriminator(windows, labels), True, weights) + masked_bce(discriminator(windows, fake), False, weights))
+
+
+def evaluate_windows(model: OccupancyNet, windows: np.ndarray, labels: np.ndarray, device: torch.device, batch_size: int = 16) -> dict[str, float]:
+    """Mean PSNR / SSIM of ``model``'s probabilities on float32 (N, 3, S, S) windows vs (N, S, S) labels."""
+    was_training = model.training
+    model.eval()
+    outputs = []
+    with torch.no_grad():
+        for start in range(0, len(windows), batch_size):
+            x = torch.from_numpy(windows[start : start + batch_size]).to(device)
+            outputs.append(model.probabilities(x)[:, 0].cpu().numpy())
+    model.train(was_training)
+    predictions = np.concatenate(outputs).astype(np.float64)
+    return {"psnr": float(psnr(predictions, labels)), "ssim": float(ssim(predictions, labels))}
+
+
+def _resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ConfigError(f"device {name!r} requested but CUDA is not available")
+    return torch.device(name)
+
+
+def resume_path(out: str | Path) -> Path:
+    """Where the full training state of a run writing ``out`` lives: ``<out>.resume.pt``."""
+    out = Path(out)
+    return out.with_name(out.name + RESUME_SUFFIX)
+
+
+def _save_atomic(path: Path, payload: dict[str, Any]) -> None:
+    handle, temp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(handle, "wb") as stream:
+            torch.save(payload, stream)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(temp_name, path)
+    except BaseException:
+        Path(temp_name).unlink(missing_ok=True)
+        raise
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train` did: final step, training seconds, last validation metrics, the checkpoint written."""
+
+    step: int
+    elapsed_s: float
+    checkpoint: Path
+    history: list[dict[str, float]]
+    last_losses: dict[str, float]
+
+
+class _BatchOrder:
+    """Epoch-wise shuffled sample indices, reproducible from (seed, epoch) so a resumed run draws the same batches."""
+
+    def __init__(self, n: int, seed: int) -> None:
+        self.n, self.seed = n, seed
+
+    def batch(self, step: int, batch_size: int) -> np.ndarray:
+        """Indices of the batch of generator step ``step`` (0-based)."""
+        per_epoch = max(self.n // batch_size, 1)
+        epoch, position = divmod(step, per_epoch)
+        order = np.random.default_rng([self.seed, epoch]).permutation(self.n)
+        return np.sort(order[position * batch_size : (position + 1) * batch_size]) if self.n >= batch_size else order
+
+
+def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] | None = None) -> TrainResult:
+    """Run (or resume) one training run; returns when ``steps`` or ``time_budget_s`` is reached."""
+    torch.set_num_threads(config.num_threads)
+    device = _resolve_device(config.device)
+    dataset = WindowDataset(config.data_dir)
+    if len(dataset) == 0:
+        raise ConfigError(f"dataset {config.data_dir} holds no samples")
+    window_cells = dataset.window_cells
+    val_windows = val_labels = None
+    if config.val_dir is not None:
+        val_windows, val_labels = load_split_arrays(config.val_dir, limit=config.val_samples)
+
+    torch.manual_seed(config.seed)
+    generator = build_generator(config.arch, window_cells).to(device)
+    discriminator = PatchDiscriminator(DiscriminatorConfig()).to(device)
+    opt_g = torch.optim.Adam(generator.parameters(), lr=config.lr, betas=(0.5, 0.999))
+    opt_d = torch.optim.Adam(discriminator.parameters(), lr=config.disc_lr, betas=(0.5, 0.999))
+    use_resnet_pl, resnet_pl_reason = resnet_pl_available()
+    if config.resnet_pl_weight > 0 and not use_resnet_pl:
+        _warn_resnet_pl_once(resnet_pl_reason)
+
+    out = Path(config.out).expanduser()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    state_path = resume_path(out)
+    step, elapsed_s, history = 0, 0.0, []
+    if state_path.is_file():
+        step, elapsed_s, history = _restore(state_path, config, generator, discriminator, opt_g, opt_d)
+        log.info("resumed %s at step %d (%.0f s trained)", state_path, step, elapsed_s)
+
+    order = _BatchOrder(len(dataset), config.seed)
+    generator.train()
+    discriminator.train()
+    from tqdm import tqdm
+
+    bar = tqdm(total=config.steps, initial=step, desc=f"train {config.arch}", unit="step", disable=not config.progress, mininterval=5.0, dynamic_ncols=True)
+    terms: dict[str, float] = {}
+
+    def save() -> None:
+        extra = {
+            "recipe": config.to_dict(),
+            "step": step,
+            "elapsed_s": round(elapsed_s, 1),
+            "resnet_pl": use_resnet_pl,
+            "resnet_pl_note": resnet_pl_reason,
+            "dataset": {"dir": str(config.data_dir), "samples": len(dataset), "seed": dataset.manifest.get("seed"), "split": dataset.manifest.get("split")},
+            "validation": history,
+            "parameters": count_parameters(generator),
+            "device": str(device),
+        }
+        save_checkpoint(out, generator, extra=extra)
+        _save_atomic(state_path, {
+            "step": step, "elapsed_s": elapsed_s, "history": history, "recipe": config.to_dict(),
+            "generator": generator.state_dict(), "discriminator": discriminator.state_dict(),
+            "opt_g": opt_g.state_dict(), "opt_d": opt_d.state_dict(),
+            "torch_rng": torch.get_rng_state(),
+        })
+
+    while step < config.steps and (config.time_budget_s is None or elapsed_s < config.time_budget_s):
+        started = time.perf_counter()
+        windows, labels = dataset.batch(order.batch(step, config.batch_size))
+        windows, labels = windows.to(device), labels.to(device)
+        loss_g, fake, terms = generator_losses(generator, discriminator, windows, labels, config)
+        opt_g.zero_grad(set_to_none=True)
+        loss_g.backward()
+        opt_g.step()
+        if config.adv_weight > 0:
+            loss_d = discriminator_loss(discriminator, windows, labels, fake)
+            opt_d.zero_grad(set_to_none=True)
+            loss_d.backward()
+            opt_d.step()
+            terms["adv_d"] = float(loss_d.detach())
+        step += 1
+        elapsed_s += time.perf_counter() - started
+        bar.update(1)
+        bar.set_postfix(l1=f"{terms['l1']:.4f}", refresh=False)
+        if on_step is not None:
+            on_step(step, terms)
+        if val_windows is not None and step % config.val_every == 0:
+            metrics = evaluate_windows(generator, val_windows, val_labels, device)
+            history.append({"step": step, "elapsed_s": round(elapsed_s, 1), **{k: round(v, 4) for k, v in metrics.items()}, "l1": round(terms["l1"], 5)})
+            bar.write(f"step {step} ({elapsed_s:.0f} s): val PSNR {metrics['psnr']:.3f} dB, SSIM {metrics['ssim']:.4f}, train L1 {terms['l1']:.4f}")
+        if step % config.checkpoint_every == 0:
+            save()
+    bar.close()
+    save()
+    return TrainResult(step=step, elapsed_s=elapsed_s, checkpoint=out, history=history, last_losses=terms)
+
+
+def _restore(path: Path, config: TrainConfig, generator: OccupancyNet, discriminator: PatchDiscriminator,
+             opt_g: torch.optim.Optimizer, opt_d: torch.optim.Optimizer) -> tuple[int, float, list[dict[str, float]]]:
+    """Load the resume state of ``path`` into the given modules / optimizers; returns (step, elapsed_s, history)."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        if state["recipe"]["arch"] != config.arch:
+            raise PredictorError(f"resume state {path} is of architecture {state['recipe']['arch']!r}, not {config.arch!r}; use another out path")
+        generator.load_state_dict(state["generator"])
+        discriminator.load_state_dict(state["discriminator"])
+        opt_g.load_state_dict(state["opt_g"])
+        opt_d.load_state_dict(state["opt_d"])
+        torch.set_rng_state(state["torch_rng"])
+    except PredictorError:
+        raise
+    except Exception as exc:
+        raise PredictorError(f"resume state {path} cannot be used ({type(exc).__name__}: {' '.join(str(exc).split())[:160]}); delete it to start afresh") from exc
+    return int(state["step"]), float(state["elapsed_s"]), list(state["history"])
