@@ -96,10 +96,12 @@ def test_incremental_updates_equal_a_full_recompute_exactly(floors, soft_cost):
     assert np.isinf(reference.weights).mean() > 0.05 and np.isfinite(reference.weights).mean() > 0.3
 
 
-def test_inflation_keeps_the_robot_disk_off_every_observed_obstacle(floors):
+@pytest.mark.parametrize("radius_m", [RADIUS_M, 0.25, 0.33])
+def test_inflation_keeps_the_robot_disk_off_every_observed_obstacle(floors, radius_m):
     grid = floors["50052748"]
     belief = known_belief(grid)
-    costmap = make_costmap(grid, belief, unknown_cost=2.5)
+    costmap = InflatedCostMap(grid.shape, grid.resolution_m, radius_m, unknown_cost=2.5)
+    costmap.full_update(belief)
     assert costmap.weights.dtype == np.float32
     assert np.array_equal(np.isinf(costmap.weights), costmap.clearance_cells < costmap.inflation_cells)
     assert np.all(np.isinf(costmap.weights[belief == OCCUPIED]))
@@ -107,15 +109,16 @@ def test_inflation_keeps_the_robot_disk_off_every_observed_obstacle(floors):
     rows, cols = np.nonzero(np.isfinite(costmap.weights) & (costmap.clearance_cells < costmap.inflation_cells + 2))
     centres = np.stack(grid.cell_to_world(rows + 0.5, cols + 0.5), axis=1)
     belief_grid = OccupancyGrid(belief, grid.resolution_m, grid.origin_m)
-    assert disk_clearance_m(belief_grid, centres, centres).min() >= RADIUS_M
-    # ... and the inflation is not wider than needed: cells one step further in are mostly impassable for the disk
+    assert disk_clearance_m(belief_grid, centres, centres).min() >= radius_m
+    # ... and the inflation is not wider than needed: an impassable free cell's disk clears walls by less than a cell
     rows, cols = np.nonzero(np.isinf(costmap.weights) & (belief == FREE))
     centres = np.stack(grid.cell_to_world(rows + 0.5, cols + 0.5), axis=1)
-    assert disk_clearance_m(belief_grid, centres, centres).max() < RADIUS_M + grid.resolution_m
-    # doorways stay open: most of the coverage region is one passable component
-    labels = passable_components(costmap)
-    sizes = np.bincount(labels[grid.coverage])
-    assert sizes[1:].max() > 0.75 * grid.coverage.sum()
+    assert disk_clearance_m(belief_grid, centres, centres).max() < radius_m + grid.resolution_m
+    # doorways stay open for MapEx's 0.2 m robot (a 0.25 m one already gets shut out of many rooms at 0.1 m cells)
+    if radius_m == RADIUS_M:
+        labels = passable_components(costmap)
+        sizes = np.bincount(labels[grid.coverage])
+        assert sizes[1:].max() > 0.75 * grid.coverage.sum()
     # unknown cells are traversable at 1 + unknown_cost
     unknown_belief = belief.copy()
     unknown_belief[np.isfinite(costmap.weights)] = UNKNOWN

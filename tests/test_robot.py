@@ -39,9 +39,15 @@ def disk_clearance_m(
     """
     p0_xy = np.atleast_2d(np.asarray(p0_xy, dtype=float))
     p1_xy = np.atleast_2d(np.asarray(p1_xy, dtype=float))
+    assert np.linalg.norm(p1_xy - p0_xy, axis=1).max(initial=0.0) <= 1.0, "cut long segments with trace_pieces first"
     bound = _clearance_lower_bound_m(grid, p0_xy, p1_xy)
     result = bound.copy()
-    near = np.nonzero(bound < exact_below_m)[0]
+    width_m, height_m = grid.size_m
+    x0, y0 = grid.origin_m
+    ends = np.concatenate([p0_xy, p1_xy], axis=1).reshape(-1, 2, 2)
+    off_map = ((ends[..., 0] < x0) | (ends[..., 0] > x0 + width_m) | (ends[..., 1] < y0) | (ends[..., 1] > y0 + height_m)).any(axis=1)
+    result[off_map] = 0.0  # an end outside the map lies inside blocked space
+    near = np.nonzero((bound < exact_below_m) & ~off_map)[0]
     for i in range(0, len(near), chunk):
         index = near[i : i + chunk]
         result[index] = _disk_clearance_chunk(grid, p0_xy[index], p1_xy[index])

@@ -85,7 +85,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--data", dest="data_dir", default=None, help="training dataset folder (senseexpo-dataset output)")
     parser.add_argument("--val-data", dest="val_dir", default=None, help="validation dataset folder (PSNR / SSIM every --val-every steps)")
     parser.add_argument("--out", default=None, help="model checkpoint to write (.pt)")
-    for name in ("arch", "steps", "time_budget_s", "batch_size", "lr", "disc_lr", "adv_weight", "resnet_pl_weight", "l1_weight",
+    for name in ("arch", "steps", "time_budget_s", "batch_size", "lr", "disc_lr", "adv_weight", "resnet_pl_weight", "l1_weight", "bce_weight",
                  "seed", "val_every", "val_samples", "checkpoint_every", "num_threads", "device"):
         kind = {"arch": str, "device": str, "steps": int, "batch_size": int, "seed": int, "val_every": int, "val_samples": int,
                 "checkpoint_every": int, "num_threads": int}.get(name, float)
@@ -125,12 +125,13 @@ def evaluate_predictors(specs: Sequence[str], data_dir: str | Path, limit: int |
     from senseexpo_gym.predictors.registry import make_predictor
 
     windows, labels = load_split_arrays(data_dir, limit=limit)
-    lpips_alex = lpips_note = None
+    absent = "n/a (weights absent)"
+    lpips_alex: Any = None
     if with_perceptual:
         try:
             lpips_alex = LPIPS.pretrained("alex")
-        except (SenseExpoError, FileNotFoundError, ImportError) as exc:
-            lpips_note = "n/a (weights absent)"
+        except FileNotFoundError:  # MapNotFoundError: the backbone weights are not on this machine
+            lpips_alex = None
     rows = []
     for spec in specs:
         predictor = make_predictor(spec)
@@ -142,15 +143,15 @@ def evaluate_predictors(specs: Sequence[str], data_dir: str | Path, limit: int |
             "samples": len(windows),
             "psnr": float(psnr(predictions, labels)),
             "ssim": float(ssim(predictions, labels)),
+            "lpips_alex": "n/a (not computed)",
+            "fid": "n/a (not computed)",
         }
-        if lpips_alex is not None:
-            row["lpips_alex"] = float(lpips_alex(predictions, labels))
+        if with_perceptual:
+            row["lpips_alex"] = float(lpips_alex(predictions, labels)) if lpips_alex is not None else absent
             try:
                 row["fid"] = float(pretrained_fid(predictions, labels))
-            except (SenseExpoError, FileNotFoundError, ImportError):
-                row["fid"] = "n/a (weights absent)"
-        else:
-            row["lpips_alex"] = row["fid"] = lpips_note or "n/a (not computed)"
+            except FileNotFoundError:
+                row["fid"] = absent
         rows.append(row)
     return rows
 

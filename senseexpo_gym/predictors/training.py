@@ -13,6 +13,11 @@
   ``resnet_pl: False`` in the checkpoint (see :func:`resnet_pl_available` for the reason given).
 * ``L_1``: mean absolute error between the predicted probabilities and the 0/1 label over the
   **whole window** (the metrics, PSNR / SSIM, are computed over the whole window too).
+* Optional, not in the paper: ``bce_weight * L_BCE``, pixel-wise binary cross-entropy on the
+  logits over the whole window (default weight 0 = the paper's recipe). L1 alone converges to
+  the per-cell *median* (a 0/1 map), while PSNR is an MSE score whose optimum is the per-cell
+  *mean*; with a short CPU budget the shipped S models were trained with ``bce_weight = 1``
+  (see the model card).
 
 Defaults (the paper gives no weights): w1 = 0.1, w2 = 30 (LaMa's ResNetPL weight; unused),
 w3 = 1; Adam (beta1 0.5, beta2 0.999), generator lr 1e-3, discriminator lr 2e-4.
@@ -90,6 +95,7 @@ class TrainConfig:
     adv_weight: float = 0.1
     resnet_pl_weight: float = 30.0
     l1_weight: float = 1.0
+    bce_weight: float = 0.0
     seed: int = 0
     val_every: int = 200
     val_samples: int = 64
@@ -110,7 +116,7 @@ class TrainConfig:
         for name in ("lr", "disc_lr"):
             if not (isinstance(getattr(self, name), (int, float)) and getattr(self, name) > 0):
                 raise bad(name, "must be a positive number")
-        for name in ("adv_weight", "resnet_pl_weight", "l1_weight"):
+        for name in ("adv_weight", "resnet_pl_weight", "l1_weight", "bce_weight"):
             if not (isinstance(getattr(self, name), (int, float)) and math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise bad(name, "must be a finite number >= 0")
         if self.time_budget_s is not None and not self.time_budget_s > 0:
@@ -173,10 +179,15 @@ def generator_losses(
     generator: OccupancyNet, discriminator: PatchDiscriminator, windows: torch.Tensor, labels: torch.Tensor, config: TrainConfig
 ) -> tuple[torch.Tensor, torch.Tensor, dict[str, float]]:
     """(total generator loss, detached probabilities, loss terms) for one batch."""
-    probabilities = torch.sigmoid(generator(windows))
+    logits = generator(windows)
+    probabilities = torch.sigmoid(logits)
     l1 = (probabilities - labels).abs().mean()
     total = config.l1_weight * l1
     terms = {"l1": float(l1.detach())}
+    if config.bce_weight > 0:
+        bce = F.binary_cross_entropy_with_logits(logits, labels)
+        total = total + config.bce_weight * bce
+        terms["bce"] = float(bce.detach())
     if config.adv_weight > 0:
         weights = unknown_patch_weights(windows, discriminator.output_stride)
         adv = masked_bce(discriminator(windows, probabilities), True, weights)

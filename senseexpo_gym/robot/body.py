@@ -167,6 +167,7 @@ class RobotBody:
         direction = offset / distance_to_target
         reaches_target = asked == distance_to_target
         end, contact = self._sweep(start, direction, asked, target if reaches_target else None)
+        collided = contact is not None
         trace = [start, end]
         if contact is not None and self.slide:
             trace.extend(self._slide(end, direction, asked - _length(end - start), contact))
@@ -177,15 +178,15 @@ class RobotBody:
             trace = trace[:2]
             end = trace[-1]
         if not self._is_clear(end):
+            # Defensive: the sweep's end failed the final clearance check; stay put, as if blocked.
             self.safety_reverts += 1
-            trace, end = [start], start
+            trace, end, collided = [start], start, True
         pieces = np.diff(np.asarray(trace), axis=0)
         lengths = np.hypot(pieces[:, 0], pieces[:, 1]) if len(pieces) else np.zeros(0)
         moving = np.nonzero(lengths > 0)[0]
         last_direction = pieces[moving[-1]] if len(moving) else direction
         self._heading_rad = float(math.atan2(last_direction[1], last_direction[0]))
         self._xy = np.array(end, dtype=float)
-        collided = contact is not None
         progress = distance_to_target - _length(target - self._xy)
         blocked = collided and progress < BLOCKED_PROGRESS_FRACTION * asked
         return MoveResult(self.pose, float(lengths.sum()), collided, blocked, np.asarray(trace, dtype=float))

@@ -279,6 +279,8 @@ class Navigator:
             travelled += move.distance_m
             if math.hypot(move.pose.x_m - target[0], move.pose.y_m - target[1]) <= _AT_WAYPOINT_M:
                 self._next += 1
+            elif move.distance_m <= 0.0:  # no progress without reaching the waypoint: treat as blocked
+                return travelled, True, True
             if move.collided:
                 return travelled, True, move.blocked
         return travelled, False, False
