@@ -127,6 +127,27 @@ def test_inflation_keeps_the_robot_disk_off_every_observed_obstacle(floors, radi
     assert passable.any() and np.all(costmap.weights[passable] == np.float32(3.5))
 
 
+def test_the_map_border_counts_as_an_observed_obstacle(floors):
+    """A crop of a real floor whose border cuts through free space: the border rows and columns are inflated."""
+    grid = floors["50015847"]
+    rows, cols = np.nonzero(grid.cells == FREE)
+    r, c = rows[len(rows) // 2], cols[len(rows) // 2]
+    belief = known_belief(grid)[r - 40 : r + 40, c - 40 : c + 40]
+    costmap = InflatedCostMap(belief.shape, grid.resolution_m, RADIUS_M)
+    costmap.full_update(belief)
+    within = int(math.ceil(costmap.inflation_cells)) - 1  # border cells whose centre is closer than the inflation
+    border = np.zeros(belief.shape, dtype=bool)
+    border[:within], border[-within:], border[:, :within], border[:, -within:] = True, True, True, True
+    assert np.isinf(costmap.weights[border]).all()
+    assert np.isfinite(costmap.weights[~border]).any()
+    # the incremental update near the border agrees
+    incremental = InflatedCostMap(belief.shape, grid.resolution_m, RADIUS_M)
+    incremental.full_update(np.full(belief.shape, OCCUPIED, dtype=np.uint8))
+    for r0 in range(0, 80, 10):
+        incremental.update(belief, (r0, r0 + 10, 0, 80))
+    assert np.array_equal(incremental.weights, costmap.weights)
+
+
 def test_soft_cost_rises_toward_the_inflated_zone(floors):
     grid = floors["50052748"]
     costmap = make_costmap(grid, known_belief(grid), soft_cost=2.0, soft_range_m=0.3)

@@ -217,49 +217,18 @@ class BeliefMap:
 
     # ------------------------------------------------------------------ predictor windows
     def window_bounds(self, center_rc: tuple[int, int], side_cells: int) -> tuple[CellWindow, CellWindow]:
-        """The square window of side ``side_cells`` whose cell ``(S//2, S//2)`` is ``center_rc``.
-
-        Returns ``(on_map, in_window)``: the on-map part in map cells and the same part in
-        window coordinates (both empty when the window lies entirely off the map).
-        """
-        r, c = _as_cell(center_rc)
-        s = _as_side(side_cells)
-        top, left = r - s // 2, c - s // 2
-        h, w = self.shape
-        r0, r1 = max(top, 0), min(top + s, h)
-        c0, c1 = max(left, 0), min(left + s, w)
-        if r0 >= r1 or c0 >= c1:
-            return EMPTY_WINDOW, EMPTY_WINDOW
-        return CellWindow(r0, r1, c0, c1), CellWindow(r0 - top, r1 - top, c0 - left, c1 - left)
+        """The square window of side ``side_cells`` around ``center_rc``; see :func:`window_bounds`."""
+        return window_bounds(self.shape, center_rc, side_cells)
 
     def local_window(self, center_rc: tuple[int, int], side_cells: int = 256) -> np.ndarray:
         """Predictor input (paper encoding): float32 (3, S, S) binary channels free / uncertain / obstacle
-        of the observed map around ``center_rc`` (see :meth:`window_bounds`); off-map cells are uncertain."""
+        of the observed map around ``center_rc`` (see :func:`window_bounds`); off-map cells are uncertain."""
         out = np.empty((3, _as_side(side_cells), _as_side(side_cells)), dtype=np.float32)
         return self.local_window_into(center_rc, out)
 
     def local_window_into(self, center_rc: tuple[int, int], out: np.ndarray) -> np.ndarray:
         """:meth:`local_window` written into a preallocated float32 (3, S, S) buffer; returns ``out``."""
-        if not (isinstance(out, np.ndarray) and out.dtype == np.float32 and out.ndim == 3
-                and out.shape[0] == 3 and out.shape[1] == out.shape[2] and out.shape[1] >= 1):
-            raise ConfigError(f"local window buffer must be a float32 (3, S, S) array, got "
-                              f"{getattr(out, 'dtype', type(out).__name__)} {getattr(out, 'shape', '')}")
-        on_map, in_window = self.window_bounds(center_rc, out.shape[1])
-        if on_map.is_empty:
-            out[0] = 0.0
-            out[1] = 1.0
-            out[2] = 0.0
-            return out
-        s = out.shape[1]
-        if (in_window.r1 - in_window.r0, in_window.c1 - in_window.c0) != (s, s):  # partly off the map
-            out[0] = 0.0
-            out[1] = 1.0
-            out[2] = 0.0
-        observed = self._observed[on_map.slices]
-        rows, cols = in_window.slices
-        for channel, code in enumerate((FREE, UNKNOWN, OCCUPIED)):  # channel order = code order
-            out[channel, rows, cols] = observed == code
-        return out
+        return encode_window_into(self._observed, center_rc, out)
 
     def predicted_window(self, center_rc: tuple[int, int], side_cells: int = 256, out: np.ndarray | None = None) -> np.ndarray:
         """float32 (S, S) copy of ``predicted`` around ``center_rc`` (same window as :meth:`local_window`);
@@ -320,3 +289,42 @@ def _check_probabilities(probabilities: np.ndarray) -> np.ndarray:
     if not (math.isfinite(lo) and math.isfinite(hi) and lo >= 0.0 and hi <= 1.0):
         raise PredictorError(f"prediction values must be finite probabilities in [0, 1], got range [{lo}, {hi}]")
     return probabilities
+
+
+def window_bounds(shape: tuple[int, int], center_rc: tuple[int, int], side_cells: int) -> tuple[CellWindow, CellWindow]:
+    """The square window of side ``side_cells`` whose cell ``(S//2, S//2)`` is ``center_rc``, on a map of ``shape``.
+
+    Returns ``(on_map, in_window)``: the on-map part in map cells and the same part in
+    window coordinates (both empty when the window lies entirely off the map).
+    """
+    r, c = _as_cell(center_rc)
+    s = _as_side(side_cells)
+    top, left = r - s // 2, c - s // 2
+    h, w = shape
+    r0, r1 = max(top, 0), min(top + s, h)
+    c0, c1 = max(left, 0), min(left + s, w)
+    if r0 >= r1 or c0 >= c1:
+        return EMPTY_WINDOW, EMPTY_WINDOW
+    return CellWindow(r0, r1, c0, c1), CellWindow(r0 - top, r1 - top, c0 - left, c1 - left)
+
+
+def encode_window_into(observed: np.ndarray, center_rc: tuple[int, int], out: np.ndarray) -> np.ndarray:
+    """The one predictor-input encoder: one-hot free / uncertain / obstacle channels of the (S, S) window of
+    ``observed`` (uint8 codes) around ``center_rc``, written into float32 ``out`` (3, S, S); off-map cells are uncertain."""
+    if not (isinstance(out, np.ndarray) and out.dtype == np.float32 and out.ndim == 3
+            and out.shape[0] == 3 and out.shape[1] == out.shape[2] and out.shape[1] >= 1):
+        raise ConfigError(f"local window buffer must be a float32 (3, S, S) array, got "
+                          f"{getattr(out, 'dtype', type(out).__name__)} {getattr(out, 'shape', '')}")
+    s = out.shape[1]
+    on_map, in_window = window_bounds(observed.shape, center_rc, s)
+    if on_map.is_empty or (in_window.r1 - in_window.r0, in_window.c1 - in_window.c0) != (s, s):  # partly off the map
+        out[0] = 0.0
+        out[1] = 1.0
+        out[2] = 0.0
+        if on_map.is_empty:
+            return out
+    window = observed[on_map.slices]
+    rows, cols = in_window.slices
+    for channel, code in enumerate((FREE, UNKNOWN, OCCUPIED)):  # channel order = code order
+        out[channel, rows, cols] = window == code
+    return out

@@ -30,7 +30,7 @@ from typing import Any, Iterator, Sequence
 import numba
 import numpy as np
 
-from senseexpo_gym.core.belief import BeliefMap
+from senseexpo_gym.core.belief import BeliefMap, encode_window_into
 from senseexpo_gym.core.frontiers import frontier_mask
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
 from senseexpo_gym.core.planner_view import PlannerView
@@ -171,11 +171,10 @@ class MapExPolicy(ExplorationPolicy):
 
     def _encode_tiles(self, observed: np.ndarray) -> tuple[np.ndarray, list[tuple[int, int]]]:
         s = self.config.window_cells
-        encoder = _ObservedWindows(observed)
         centres = [(r0 + s // 2, c0 + s // 2) for r0 in range(0, observed.shape[0], s) for c0 in range(0, observed.shape[1], s)]
         tiles = np.empty((len(centres), 3, s, s), dtype=np.float32)
         for tile, centre in zip(tiles, centres):
-            encoder.local_window_into(centre, tile)
+            encode_window_into(observed, centre, tile)
         return tiles, centres
 
     def _assemble(self, shape: tuple[int, int], tile_probs: np.ndarray, centres: list[tuple[int, int]]) -> np.ndarray:
@@ -229,17 +228,6 @@ def _sum_where_seen(seen, values, r0, r1, c0, c1):  # pragma: no cover - compile
             if seen[r, c] != 1:  # UNKNOWN
                 total += values[r, c]
     return total
-
-
-class _ObservedWindows:
-    """Adapter that runs :class:`BeliefMap`'s own window encoder on a planner view's observed array (no second encoder)."""
-
-    window_bounds = BeliefMap.window_bounds
-    local_window_into = BeliefMap.local_window_into
-
-    def __init__(self, observed: np.ndarray) -> None:
-        self.shape = observed.shape
-        self._observed = observed
 
 
 def _torch_module_with_dropout(predictor: Predictor) -> Any | None:
