@@ -162,21 +162,26 @@ def test_reward_is_new_area():
 
 @pytest.mark.parametrize("env_id", ["SenseExpo-KTH-v0", "SenseExpo-MRPB-v0", "SenseExpo-HouseExpo-v0"])
 def test_random_goals_never_inside_wall_never_frees_a_wall(env_id):
-    """Random-goal steps on real maps: the robot never overlaps a wall; no wall cell is observed free."""
-    steps_per_episode, episodes = 400, 8  # 3 ids x 3,200 steps ~ 10,000 steps
+    """>= 3,400 random-goal steps per dataset (10,200 in all): the robot never overlaps a wall; no wall cell is observed free."""
+    steps_wanted, episode_steps = 3400, 400
     env = gym.make(env_id, window_cells=64, overview_cells=64, predictor="none", predict_every_steps=50)
     rng = np.random.default_rng(0)
-    for episode in range(episodes):
+    steps, episode = 0, 0
+    while steps < steps_wanted:
         env.reset(seed=episode)
-        for t in range(steps_per_episode):
-            goal = rng.uniform(-1, 1, 2).astype(np.float32) if t % 40 == 0 else goal
+        for t in range(episode_steps):
+            if t % 40 == 0:
+                goal = rng.uniform(-1, 1, 2).astype(np.float32)
             _, _, terminated, truncated, _ = env.step(goal)
+            steps += 1
             assert not robot_overlaps_wall(env), f"{env_id} episode {episode} step {t}: robot inside a wall"
             if terminated or truncated:
                 break
         inner = env.unwrapped
         wrongly_free = (inner._belief.observed == FREE) & (inner.grid.cells != FREE)
         assert not wrongly_free.any(), f"{env_id}: {int(wrongly_free.sum())} wall cells observed free"
+        episode += 1
+    assert steps >= steps_wanted
     env.close()
 
 
