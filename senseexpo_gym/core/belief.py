@@ -310,21 +310,25 @@ def window_bounds(shape: tuple[int, int], center_rc: tuple[int, int], side_cells
 
 def encode_window_into(observed: np.ndarray, center_rc: tuple[int, int], out: np.ndarray) -> np.ndarray:
     """The one predictor-input encoder: one-hot free / uncertain / obstacle channels of the (S, S) window of
-    ``observed`` (uint8 codes) around ``center_rc``, written into float32 ``out`` (3, S, S); off-map cells are uncertain."""
-    if not (isinstance(out, np.ndarray) and out.dtype == np.float32 and out.ndim == 3
+    ``observed`` (uint8 codes) around ``center_rc``, written into ``out`` (3, S, S); off-map cells are uncertain.
+
+    ``out`` is float32 (channels 0.0 / 1.0, the predictor input) or uint8 (0 / 255, the env's image observation).
+    """
+    if not (isinstance(out, np.ndarray) and out.dtype in (np.float32, np.uint8) and out.ndim == 3
             and out.shape[0] == 3 and out.shape[1] == out.shape[2] and out.shape[1] >= 1):
-        raise ConfigError(f"local window buffer must be a float32 (3, S, S) array, got "
+        raise ConfigError(f"local window buffer must be a float32 or uint8 (3, S, S) array, got "
                           f"{getattr(out, 'dtype', type(out).__name__)} {getattr(out, 'shape', '')}")
+    on = 255 if out.dtype == np.uint8 else 1
     s = out.shape[1]
     on_map, in_window = window_bounds(observed.shape, center_rc, s)
     if on_map.is_empty or (in_window.r1 - in_window.r0, in_window.c1 - in_window.c0) != (s, s):  # partly off the map
-        out[0] = 0.0
-        out[1] = 1.0
-        out[2] = 0.0
+        out[0] = 0
+        out[1] = on
+        out[2] = 0
         if on_map.is_empty:
             return out
     window = observed[on_map.slices]
     rows, cols = in_window.slices
     for channel, code in enumerate((FREE, UNKNOWN, OCCUPIED)):  # channel order = code order
-        out[channel, rows, cols] = window == code
+        np.multiply(window == code, on, out=out[channel, rows, cols], casting="unsafe")
     return out

@@ -31,7 +31,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from senseexpo_gym.core.belief import BeliefMap, CellWindow
+from senseexpo_gym.core.belief import BeliefMap, encode_window_into
 from senseexpo_gym.core.frontiers import FrontierTracker, reachable_frontier_exists
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
 from senseexpo_gym.core.planner_view import PlannerView, goal_from_action
@@ -214,17 +214,16 @@ class ExplorationEnv(gym.Env):
 
     def _observation(self) -> dict[str, np.ndarray]:
         centre = self._robot_cell()
-        window = self._window_buffer[0]
-        self._belief.local_window_into(centre, window)
-        predicted = self._belief.predicted_window(centre, self.config.window_cells, out=self._predicted_buffer)
-        pose = self._body.pose
         s = self.config.window_cells
+        observed = encode_window_into(self._belief.observed, centre, np.empty((3, s, s), np.uint8))
+        predicted = self._belief.predicted_window(centre, s, out=self._predicted_buffer)
+        pose = self._body.pose
         h, w = self.grid.shape
         res = self.grid.resolution_m
         x_norm = 2.0 * (pose.x_m - self.grid.origin_m[0]) / (w * res) - 1.0
         y_norm = 2.0 * (pose.y_m - self.grid.origin_m[1]) / (h * res) - 1.0
         return {
-            "observed": cv2.convertScaleAbs(window.reshape(3 * s, s), alpha=255.0).reshape(3, s, s),
+            "observed": observed,
             "predicted": cv2.convertScaleAbs(predicted, alpha=255.0)[None],
             "overview": self._overview.image(self.grid.world_to_cell(pose.x_m, pose.y_m)),
             "pose": np.clip(np.array([x_norm, y_norm, math.cos(pose.heading_rad), math.sin(pose.heading_rad)], np.float32), -1, 1),

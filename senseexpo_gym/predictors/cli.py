@@ -115,43 +115,65 @@ def train_main(argv: Sequence[str] | None = None) -> int:
 # --------------------------------------------------------------------------- senseexpo-eval-predictor
 
 
-def evaluate_predictors(specs: Sequence[str], data_dir: str | Path, limit: int | None = None, with_perceptual: bool = True) -> list[dict[str, Any]]:
-    """One Table-I-style row per predictor spec (registered name or checkpoint path) on a dataset folder."""
+def evaluate_predictors(specs: Sequence[str], data_dir: str | Path, limit: int | None = None, with_perceptual: bool = True,
+                        chunk_samples: int = 64) -> list[dict[str, Any]]:
+    """One Table-I-style row per predictor spec (registered name or checkpoint path) on a dataset folder.
+
+    PSNR / SSIM are per-window values averaged over the set, computed chunk by chunk (the packed
+    dataset is unpacked ``chunk_samples`` at a time); LPIPS (AlexNet) and FID only when their
+    backbone weights are on this machine, else the row says "n/a (weights absent)".
+    """
     import numpy as np
 
-    from senseexpo_gym.predictors.dataset import load_split_arrays
-    from senseexpo_gym.predictors.metrics import LPIPS, psnr, pretrained_fid, ssim
+    from senseexpo_gym.predictors.dataset import WindowDataset, unpack_samples
+    from senseexpo_gym.predictors.metrics import LPIPS, FIDInceptionV3, find_weights_file, pretrained_fid, psnr, ssim
     from senseexpo_gym.predictors.nets import count_parameters
     from senseexpo_gym.predictors.registry import make_predictor
 
-    windows, labels = load_split_arrays(data_dir, limit=limit)
+    dataset = WindowDataset(data_dir)
+    n = len(dataset) if limit is None else min(int(limit), len(dataset))
     absent = "n/a (weights absent)"
     lpips_alex: Any = None
+    fid_available = False
     if with_perceptual:
         try:
             lpips_alex = LPIPS.pretrained("alex")
         except FileNotFoundError:  # MapNotFoundError: the backbone weights are not on this machine
             lpips_alex = None
+        try:
+            find_weights_file(FIDInceptionV3.WEIGHTS_FILE, "FID")
+            fid_available = True
+        except FileNotFoundError:
+            fid_available = False
+    keep_maps = lpips_alex is not None or fid_available
     rows = []
     for spec in specs:
         predictor = make_predictor(spec)
         model = getattr(predictor, "model", None)
-        predictions = np.concatenate([predictor(windows[i : i + 16]) for i in range(0, len(windows), 16)])
+        psnr_values, ssim_values, kept_predictions, kept_labels = [], [], [], []
+        for start in range(0, n, chunk_samples):
+            stop = min(start + chunk_samples, n)
+            windows, labels = unpack_samples(dataset.windows_bits[start:stop], dataset.labels_bits[start:stop], dataset.window_cells)
+            predictions = np.concatenate([predictor(windows[i : i + 16]) for i in range(0, len(windows), 16)])
+            psnr_values.append(psnr(predictions, labels, reduction="none"))
+            ssim_values.append(ssim(predictions, labels, reduction="none"))
+            if keep_maps:
+                kept_predictions.append(predictions)
+                kept_labels.append(labels)
         row: dict[str, Any] = {
             "predictor": spec,
             "params": count_parameters(model) if model is not None else 0,
-            "samples": len(windows),
-            "psnr": float(psnr(predictions, labels)),
-            "ssim": float(ssim(predictions, labels)),
+            "samples": n,
+            "psnr": float(np.mean(np.concatenate(psnr_values))),
+            "ssim": float(np.mean(np.concatenate(ssim_values))),
             "lpips_alex": "n/a (not computed)",
             "fid": "n/a (not computed)",
         }
         if with_perceptual:
-            row["lpips_alex"] = float(lpips_alex(predictions, labels)) if lpips_alex is not None else absent
-            try:
-                row["fid"] = float(pretrained_fid(predictions, labels))
-            except FileNotFoundError:
-                row["fid"] = absent
+            all_predictions = np.concatenate(kept_predictions) if keep_maps else None
+            all_labels = np.concatenate(kept_labels) if keep_maps else None
+            row["lpips_alex"] = float(lpips_alex(all_predictions, all_labels)) if lpips_alex is not None else absent
+            row["fid"] = float(pretrained_fid(all_predictions, all_labels)) if fid_available else absent
         rows.append(row)
     return rows
 

@@ -15,6 +15,10 @@ it keeps two float32 arrays of the map's shape:
   ``soft_cost * (1 - (clearance - inflation) / soft_range)`` is added within
   ``soft_range_m`` of the inflated zone.
 
+``shortcut_clearance_cells`` (``inflation_cells + 1``) is the clearance a straight
+shortcut of ``path_planner.smooth_path`` needs on every cell it crosses, so that the whole
+segment keeps the robot's radius from observed obstacles.
+
 :meth:`InflatedCostMap.update` recomputes only the changed window expanded by the cap, and
 gives bit-for-bit the result of :meth:`InflatedCostMap.full_update`.
 """
