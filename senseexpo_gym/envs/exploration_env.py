@@ -33,7 +33,7 @@ from gymnasium import spaces
 
 from senseexpo_gym.core.belief import BeliefMap, encode_window_into
 from senseexpo_gym.core.frontiers import FrontierTracker, reachable_frontier_exists
-from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
+from senseexpo_gym.core.grid import OccupancyGrid, Pose
 from senseexpo_gym.core.planner_view import PlannerView, goal_from_action
 from senseexpo_gym.envs.config import ExplorationConfig, make_config
 from senseexpo_gym.envs.map_source import MapSource

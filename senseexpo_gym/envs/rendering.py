@@ -13,6 +13,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
+from senseexpo_gym.atomic import atomic_write_bytes
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 
 _GRID_COLOURS = np.zeros((3, 3), np.uint8)
@@ -87,12 +88,7 @@ def render_episode(
 
 def save_png(image: np.ndarray, path: str | Path) -> Path:
     """Write an RGB image as PNG atomically (temp file + rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     ok, data = cv2.imencode(".png", cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
     if not ok:
         raise OSError(f"could not encode PNG for {path}")
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data.tobytes())
-    tmp.replace(path)
-    return path
+    return atomic_write_bytes(path, data.tobytes())

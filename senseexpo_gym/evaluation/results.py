@@ -29,11 +29,11 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
+from senseexpo_gym.atomic import atomic_write_bytes
 from senseexpo_gym.errors import ConfigError
 
 SCHEMA_VERSION = 1
@@ -168,17 +168,8 @@ def fingerprint_of(spec: dict[str, Any]) -> str:
 
 # ---------------------------------------------------------------------- storage
 def write_json_atomic(path: Path, data: dict[str, Any]) -> None:
-    """Write ``data`` as JSON through a temp file in the same folder and ``os.replace`` (never a half-written file)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(data, f)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """Write ``data`` as JSON atomically (never a half-written file; see :mod:`senseexpo_gym.atomic`)."""
+    atomic_write_bytes(path, json.dumps(data).encode())
 
 
 def episode_path(out_dir: Path, key: EpisodeKey) -> Path:

@@ -23,8 +23,6 @@ from __future__ import annotations
 
 import io
 import os
-import stat
-import tempfile
 import tokenize
 import zipfile
 import zlib
@@ -35,6 +33,7 @@ import cv2
 import numpy as np
 
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
+from senseexpo_gym.atomic import atomic_write_bytes
 from senseexpo_gym.errors import MapFormatError, MapNotFoundError
 from senseexpo_gym.loaders.starts import finish_loaded_grid
 
@@ -73,21 +72,8 @@ def read_file_bytes(path: Path) -> bytes:
 
 
 def write_file_atomically(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same folder and ``os.replace``, so readers never see half a file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(handle, "wb") as temp_file:
-            temp_file.write(data)
-            temp_file.flush()
-            os.fsync(temp_file.fileno())
-        os.chmod(temp_name, stat.S_IMODE(path.stat().st_mode) if path.exists() else 0o644)  # mkstemp makes 0600
-        os.replace(temp_name, path)
-    except BaseException:
-        if os.path.exists(temp_name):
-            os.unlink(temp_name)
-        raise
+    """Write ``data`` to ``path`` so readers never see half a file (see :mod:`senseexpo_gym.atomic`)."""
+    atomic_write_bytes(path, data)
 
 
 # ---------------------------------------------------------------------- decoding

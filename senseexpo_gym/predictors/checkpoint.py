@@ -10,13 +10,12 @@ it loads with ``torch.load(weights_only=True)`` -- no pickled classes, no code e
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Mapping
 
 import torch
 
+from senseexpo_gym.atomic import atomic_write
 from senseexpo_gym.errors import ConfigError, MapNotFoundError, PredictorError
 from senseexpo_gym.predictors.nets import ARCHITECTURES, ConfiguredNet, build_network
 
@@ -50,17 +49,7 @@ def save_checkpoint(path: str | Path, model: ConfiguredNet, config: Any = None, 
     }
     if not path.parent.is_dir():
         raise MapNotFoundError(f"cannot write checkpoint {path}: folder {path.parent} does not exist")
-    handle, temp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            torch.save(payload, stream)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temp_name, path)
-    except BaseException:
-        Path(temp_name).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, lambda stream: torch.save(payload, stream))
 
 
 def read_checkpoint(path: str | Path) -> dict[str, Any]:

@@ -1,0 +1,42 @@
+"""Atomic file writes: nothing a user produced (results, checkpoints, maps, shards) is ever half-written.
+
+Every writer in the library goes through :func:`atomic_write`: the data goes to a temporary
+file in the target's folder, is flushed and fsync'ed, then ``os.replace`` swaps it in.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+import tempfile
+from pathlib import Path
+from typing import BinaryIO, Callable
+
+
+def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], None], mode: int | None = None) -> Path:
+    """Call ``write(stream)`` on a temp file next to ``path``, then rename it onto ``path``; returns the path.
+
+    The file keeps the permissions of the file it replaces (0o644 for a new one, or ``mode``).
+    On any error the temp file is removed and ``path`` is left as it was.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(handle, "wb") as stream:
+            write(stream)
+            stream.flush()
+            os.fsync(stream.fileno())
+        if mode is None:
+            mode = stat.S_IMODE(path.stat().st_mode) if path.exists() else 0o644  # mkstemp makes 0600
+        os.chmod(temp_name, mode)
+        os.replace(temp_name, path)
+    except BaseException:
+        Path(temp_name).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically (see :func:`atomic_write`)."""
+    return atomic_write(path, lambda stream: stream.write(data))
