@@ -256,6 +256,18 @@ def test_mapex_preset_matches_mapex_setup():
     assert any(math.hypot(pose.x_m - p.x_m, pose.y_m - p.y_m) < 1e-9 for p in env.unwrapped.grid.start_poses)
 
 
+@pytest.mark.parametrize("corner", [(1.0, 1.0), (-1.0, -1.0), (1.0, -1.0), (-1.0, 1.0)])
+def test_extreme_actions_are_valid_goals(corner):
+    """The action space's bounds map onto the map's corner cells (the far edge itself belongs to no cell)."""
+    env = gym.make("SenseExpo-House-v0", **SMALL)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array(corner, np.float32))
+    view = info["planner_view"]
+    row, col = view.world_to_cell_index(*env.unwrapped._goal_xy_m)
+    h, w = view.shape
+    assert row == (0 if corner[1] > 0 else h - 1) and col == (w - 1 if corner[0] > 0 else 0)
+
+
 def test_truncated_at_max_steps():
     env = gym.make("SenseExpo-v0", max_steps=7, **SMALL)
     env.reset(seed=0)

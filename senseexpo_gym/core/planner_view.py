@@ -12,6 +12,8 @@ import numpy as np
 
 from senseexpo_gym.core.grid import Pose
 
+EDGE_INSET_CELLS = 1e-6
+
 
 @dataclass(frozen=True, eq=False)
 class PlannerView:
@@ -88,6 +90,7 @@ class PlannerView:
 def goal_from_action(action: np.ndarray, shape: tuple[int, int], resolution_m: float, origin_m: tuple[float, float]) -> tuple[float, float]:
     """Inverse of :meth:`PlannerView.action_for`: [-1, 1]^2 spans the map's extent, (-1, -1) = lower-left corner."""
     h, w = shape
-    x = origin_m[0] + (float(action[0]) + 1.0) * 0.5 * w * resolution_m
-    y = origin_m[1] + (float(action[1]) + 1.0) * 0.5 * h * resolution_m
-    return x, y
+    # the map's outer edges belong to no cell (cells are half-open): keep +-1 just inside the corner cells
+    x_cells = min(max((float(action[0]) + 1.0) * 0.5 * w, EDGE_INSET_CELLS), w - EDGE_INSET_CELLS)
+    y_cells = min(max((float(action[1]) + 1.0) * 0.5 * h, EDGE_INSET_CELLS), h - EDGE_INSET_CELLS)
+    return origin_m[0] + x_cells * resolution_m, origin_m[1] + y_cells * resolution_m
