@@ -24,12 +24,12 @@ def _driver_goal(view, rng: np.random.Generator) -> np.ndarray:
     return view.action_for_cell(rows[k], cols[k])
 
 
-def bench_preset(preset: str, floor: str, steps: int, data_root: str) -> dict[str, float]:
+def bench_preset(preset: str, floor: str, steps: int, data_root: str, predictor: str = "smoothing", predict_every: int = 5) -> dict[str, float]:
     from senseexpo_gym.envs.exploration_env import ExplorationEnv
 
     path = os.path.join(data_root, "kth", "grids", floor)
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    env = ExplorationEnv(preset=preset, map_source="file", map_path=path, predictor="smoothing")
+    env = ExplorationEnv(preset=preset, map_source="file", map_path=path, predictor=predictor, predict_every_steps=predict_every)
     resets = []
     for seed in range(5):
         start = time.perf_counter()
@@ -72,11 +72,16 @@ def main() -> None:
     parser.add_argument("--floor", default="50052750")
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--data-root", default=os.environ.get("SENSEEXPO_DATA", "../shared/maps"))
+    parser.add_argument("--predictor", default="smoothing", help="predictor name (e.g. senseexpo-s) or checkpoint")
+    parser.add_argument("--predict-every", type=int, default=5, help="run the predictor every N steps")
     args = parser.parse_args()
-    print(f"KTH floor {args.floor}, {args.steps} steps, predictor 'smoothing', one process (one core)")
+    import torch
+
+    torch.set_num_threads(1)  # one core, as the targets are stated
+    print(f"KTH floor {args.floor}, {args.steps} steps, predictor {args.predictor!r} every {args.predict_every} steps, one process, one thread")
     print(f"{'preset':8} {'steps/s':>8} {'ms/step':>8} {'reset 1st ms':>12} {'reset ms':>9} {'RSS +MB':>8} {'scan+update ms':>15} {'step/scan':>9}")
     for preset in ("default", "mapex"):
-        r = bench_preset(preset, args.floor, args.steps, args.data_root)
+        r = bench_preset(preset, args.floor, args.steps, args.data_root, args.predictor, args.predict_every)
         ratio = r["ms_per_step"] / r["scan_update_ms"]
         print(f"{preset:8} {r['steps_per_s']:8.0f} {r['ms_per_step']:8.2f} {r['reset_first_ms']:12.0f} {r['reset_median_ms']:9.1f} "
               f"{r['rss_growth_mb']:8.1f} {r['scan_update_ms']:15.3f} {ratio:9.1f}x")
