@@ -6,10 +6,14 @@ import numpy as np
 import pytest
 import torch
 
-import senseexpo_gym.predictors.pretrained as pretrained
 from senseexpo_gym.errors import PredictorError
+from senseexpo_gym.predictors import pretrained
 from senseexpo_gym.predictors.checkpoint import load_checkpoint
-from senseexpo_gym.predictors.dataset import generate_dataset, load_split_arrays, split_maps
+from senseexpo_gym.predictors.dataset import (
+    generate_dataset,
+    load_split_arrays,
+    split_maps,
+)
 from senseexpo_gym.predictors.metrics import psnr
 from senseexpo_gym.predictors.nets import count_parameters
 from senseexpo_gym.predictors.registry import make_predictor, registered_predictors

@@ -10,8 +10,9 @@ import torch
 
 from senseexpo_gym.errors import ConfigError, PredictorError
 from senseexpo_gym.loaders import kth_xml_training_floors, list_collection
+from senseexpo_gym.predictors import training
 from senseexpo_gym.predictors.checkpoint import load_checkpoint, save_checkpoint
-from senseexpo_gym.predictors.cli import eval_main, train_main
+from senseexpo_gym.predictors.cli import dataset_main, eval_main, train_main
 from senseexpo_gym.predictors.dataset import (
     WindowDataset,
     generate_dataset,
@@ -22,8 +23,13 @@ from senseexpo_gym.predictors.dataset import (
     unpack_samples,
 )
 from senseexpo_gym.predictors.registry import make_predictor
-from senseexpo_gym.predictors import training
-from senseexpo_gym.predictors.training import TrainConfig, build_generator, resume_path, train
+from senseexpo_gym.predictors.training import (
+    TrainConfig,
+    best_path,
+    build_generator,
+    resume_path,
+    train,
+)
 
 WINDOW_CELLS = 64
 
@@ -98,7 +104,7 @@ def test_training_lowers_the_loss_and_resumes_identically(tiny_dataset, tmp_path
     monkeypatch.setattr(training, "_resnet_pl_warned", False)  # the warning is given once per process
     torch.manual_seed(0)
     untrained_l1 = _l1_on(tiny_dataset, build_generator("senseexpo-s", WINDOW_CELLS))
-    common = dict(data_dir=str(tiny_dataset), arch="senseexpo-s", batch_size=4, lr=3e-3, seed=1, checkpoint_every=3, progress=False, val_dir=str(tiny_dataset), val_every=3, val_samples=8)
+    common = {"data_dir": str(tiny_dataset), "arch": "senseexpo-s", "batch_size": 4, "lr": 3e-3, "seed": 1, "checkpoint_every": 3, "progress": False, "val_dir": str(tiny_dataset), "val_every": 3, "val_samples": 8}
     with pytest.warns(RuntimeWarning, match="ResNetPL"):
         straight = train(TrainConfig(out=str(tmp_path / "straight.pt"), steps=6, **common))
     model, meta = load_checkpoint(straight.checkpoint)
@@ -106,6 +112,7 @@ def test_training_lowers_the_loss_and_resumes_identically(tiny_dataset, tmp_path
     assert meta["extra"]["resnet_pl"] is False and meta["arch"] == "senseexpo_net"
     assert [h["step"] for h in meta["extra"]["validation"]] == [3, 6]
     assert _l1_on(tiny_dataset, model) < untrained_l1 - 0.02
+    assert load_checkpoint(best_path(straight.checkpoint))[1]["extra"]["selected"].startswith("best validation PSNR")
 
     interrupted = train(TrainConfig(out=str(tmp_path / "resumed.pt"), steps=3, **common))
     assert interrupted.step == 3 and resume_path(tmp_path / "resumed.pt").is_file()
@@ -120,6 +127,7 @@ def test_training_lowers_the_loss_and_resumes_identically(tiny_dataset, tmp_path
         assert torch.equal(tensor, state_b["discriminator"][name]), name
 
 
+@pytest.mark.filterwarnings("ignore:training without the ResNetPL")
 def test_bad_inputs_raise_clear_errors(tiny_dataset, tmp_path):
     with pytest.raises(ConfigError, match="unknown architecture 'resnet-s'"):
         TrainConfig(data_dir=str(tiny_dataset), out=str(tmp_path / "x.pt"), arch="resnet-s")
@@ -152,3 +160,12 @@ def test_eval_cli_writes_a_table(tiny_dataset, tmp_path, capsys):
     assert smoothing_psnr > none_psnr  # the Gaussian vote fills beam gaps the uniform prior leaves at 0.5
     assert eval_main(["--checkpoints", "no-such-predictor", "--data", str(tiny_dataset), "--no-perceptual"]) == 2
     assert "unknown predictor" in capsys.readouterr().err
+
+
+def test_dataset_cli_writes_a_manifest(data_root, tmp_path):
+    out = tmp_path / "hx"
+    assert dataset_main(["--split", "houseexpo", "--samples", "4", "--window-cells", "64", "--seed", "5", "--out", str(out), "--data-root", str(data_root), "--no-progress"]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["split"] == "houseexpo" and manifest["samples"] == 4 and manifest["seed"] == 5 and manifest["resolution_m"] == 0.1
+    assert set(manifest["floors_used"]) <= {p.stem for p in list_collection("houseexpo", data_root)}
+    assert dataset_main(["--split", "train", "--samples", "0", "--out", str(tmp_path / "none"), "--data-root", str(data_root)]) == 2

@@ -59,7 +59,8 @@ class ExplorationConfig:
     Prediction / observation:
         window_cells: side of the square local window fed to the predictor (cells).
         overview_cells: side of the fixed-size global overview image (cells of the image).
-        predictor: registered predictor name (``"none"``, ``"smoothing"``, ...), a checkpoint
+        predictor: registered predictor name (``"senseexpo-s"``, the shipped SenseExpoNet-S, the
+            default; ``"unet-s"``, ``"smoothing"``, ``"none"``, ...), a checkpoint
             path, or a :class:`~senseexpo_gym.predictors.base.Predictor` instance.
         predict_every_steps: run the predictor every this many steps (1 = every step).
     Reward:
@@ -91,7 +92,7 @@ class ExplorationConfig:
 
     window_cells: int = 256
     overview_cells: int = 128
-    predictor: Any = "smoothing"
+    predictor: Any = "senseexpo-s"
     predict_every_steps: int = 5
 
     reward_per_m2: float = 1.0

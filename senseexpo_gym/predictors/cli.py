@@ -12,8 +12,9 @@ import dataclasses
 import json
 import math
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from senseexpo_gym.errors import SenseExpoError
 
@@ -30,7 +31,12 @@ def _fail(message: str) -> int:
 
 def dataset_main(argv: Sequence[str] | None = None) -> int:
     """``senseexpo-dataset --split train|test|houseexpo --samples N [--out DIR] [--seed S]``: generate a local-window dataset."""
-    from senseexpo_gym.predictors.dataset import SPLITS, default_dataset_dir, generate_dataset, split_maps
+    from senseexpo_gym.predictors.dataset import (
+        SPLITS,
+        default_dataset_dir,
+        generate_dataset,
+        split_maps,
+    )
 
     parser = argparse.ArgumentParser(prog="senseexpo-dataset", description="Generate predictor training / test samples with the simulator.")
     parser.add_argument("--split", choices=SPLITS, required=True, help="train: KTH XML training floors; test: KTH test floors; houseexpo: HouseExpo PNGs")
@@ -126,7 +132,14 @@ def evaluate_predictors(specs: Sequence[str], data_dir: str | Path, limit: int |
     import numpy as np
 
     from senseexpo_gym.predictors.dataset import WindowDataset, unpack_samples
-    from senseexpo_gym.predictors.metrics import LPIPS, FIDInceptionV3, find_weights_file, pretrained_fid, psnr, ssim
+    from senseexpo_gym.predictors.metrics import (
+        LPIPS,
+        FIDInceptionV3,
+        find_weights_file,
+        pretrained_fid,
+        psnr,
+        ssim,
+    )
     from senseexpo_gym.predictors.nets import count_parameters
     from senseexpo_gym.predictors.registry import make_predictor
 

@@ -25,14 +25,15 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import time
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 
+from senseexpo_gym.atomic import atomic_write, atomic_write_bytes
 from senseexpo_gym.core.frontiers import frontier_regions
 from senseexpo_gym.core.grid import FREE, OccupancyGrid
 from senseexpo_gym.errors import ConfigError, MapFormatError, MapNotFoundError
@@ -169,20 +170,6 @@ class _FloorSimulator:
         return _action_for_cell(grid, float(row), float(col))
 
 
-def _write_atomic(path: Path, write: Any, suffix: str) -> None:
-    """Call ``write(stream)`` on a temporary file next to ``path``, then move it over ``path``."""
-    handle, temp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            write(stream)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temp_name, path)
-    except BaseException:
-        Path(temp_name).unlink(missing_ok=True)
-        raise
-
-
 def pack_samples(windows: np.ndarray, labels: np.ndarray) -> dict[str, np.ndarray]:
     """Bit-pack binary (N, 3, S, S) windows and (N, S, S) labels along their last axis."""
     return {"windows_bits": np.packbits(windows.astype(bool), axis=-1), "labels_bits": np.packbits(labels.astype(bool), axis=-1)}
@@ -197,14 +184,13 @@ def unpack_samples(windows_bits: np.ndarray, labels_bits: np.ndarray, window_cel
 
 def _write_shard(path: Path, windows: np.ndarray, labels: np.ndarray, floors: np.ndarray, centres: np.ndarray) -> None:
     arrays = pack_samples(windows, labels) | {"floor": floors.astype(np.int32), "centre_rc": centres.astype(np.int32)}
-    _write_atomic(path, lambda stream: np.savez_compressed(stream, **arrays), ".npz.tmp")
+    atomic_write(path, lambda stream: np.savez_compressed(stream, **arrays))
 
 
 def write_manifest(out_dir: Path, manifest: dict[str, Any]) -> Path:
     """Write ``manifest.json`` into ``out_dir`` atomically."""
     path = out_dir / MANIFEST_NAME
-    _write_atomic(path, lambda stream: stream.write(json.dumps(manifest, indent=2).encode()), ".json.tmp")
-    return path
+    return atomic_write_bytes(path, json.dumps(manifest, indent=2).encode())
 
 
 def generate_dataset(
@@ -221,6 +207,8 @@ def generate_dataset(
     """Drive exploring episodes on ``maps`` (a random floor and start per episode) until ``samples`` are stored in ``out_dir``.
 
     Returns the manifest (also written to ``out_dir/manifest.json``). Deterministic for a seed.
+    Shards of an earlier dataset in ``out_dir`` are deleted first. Floors the library cannot
+    load (e.g. a KTH plan with a negative scale) are skipped and listed as ``unusable_floors``.
     """
     maps = [Path(p) for p in maps]
     if not maps:

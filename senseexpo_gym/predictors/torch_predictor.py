@@ -12,6 +12,12 @@ because ``torch.set_num_threads`` is process-wide; torch's default (one thread p
 core) is kept otherwise. On a CPU shared with other busy processes, torch's OpenMP threads
 spin at every barrier and 2 threads were measured 20-40x slower than 1 thread; there, pass
 ``num_threads=1`` or start the process with ``OMP_WAIT_POLICY=PASSIVE``.
+
+Forked workers (``gymnasium.vector.AsyncVectorEnv``'s default on Linux, ``multiprocessing``
+with fork): OpenMP is not fork-safe, so a child forked after torch ran a parallel region
+deadlocks at its first parallel op. Importing this module registers an at-fork hook that
+makes torch single-threaded in every forked child, which is also what a pool of env
+workers wants.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ import contextlib
 import importlib.util
 import io
 import logging
+import os
 import warnings
 from pathlib import Path
 from typing import Any
@@ -46,6 +53,14 @@ def as_window_batch(windows: object, channels: int, name: str) -> np.ndarray:
     if not np.all(np.isfinite(batch)):
         raise PredictorError(f"predictor {name!r}: windows contain NaN or infinite values")
     return batch
+
+
+def _single_threaded_after_fork() -> None:
+    """In a forked child: one torch thread, so OpenMP never waits for a thread pool the fork did not copy."""
+    torch.set_num_threads(1)
+
+
+os.register_at_fork(after_in_child=_single_threaded_after_fork)
 
 
 def _set_threads(num_threads: int | None) -> None:

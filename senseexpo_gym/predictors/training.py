@@ -26,7 +26,9 @@ Outputs: ``out`` is a model checkpoint (:func:`~senseexpo_gym.predictors.checkpo
 loadable by :class:`~senseexpo_gym.predictors.torch_predictor.TorchPredictor`), and
 ``<out>.resume.pt`` the full training state (generator, discriminator, optimizers, step, RNG
 states, elapsed time), both written atomically every ``checkpoint_every`` steps; a run
-started again with the same ``out`` resumes from that state.
+started again with the same ``out`` resumes from that state. With validation data,
+``<out stem>.best.pt`` holds the model of the best validation PSNR so far (model selection on
+the validation split, never on a test split).
 
 Threads: ``num_threads`` (default 1) is applied with ``torch.set_num_threads``. On a shared
 CPU, start the process with ``OMP_WAIT_POLICY=PASSIVE``: with 2 busy-waiting OpenMP threads
@@ -39,17 +41,18 @@ import dataclasses
 import logging
 import math
 import os
-import tempfile
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
+from senseexpo_gym.atomic import atomic_write
 from senseexpo_gym.errors import ConfigError, PredictorError
 from senseexpo_gym.predictors.base import UNCERTAIN_CHANNEL
 from senseexpo_gym.predictors.checkpoint import save_checkpoint
@@ -231,17 +234,10 @@ def resume_path(out: str | Path) -> Path:
     return out.with_name(out.name + RESUME_SUFFIX)
 
 
-def _save_atomic(path: Path, payload: dict[str, Any]) -> None:
-    handle, temp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            torch.save(payload, stream)
-            stream.flush()
-            os.fsync(stream.fileno())
-        os.replace(temp_name, path)
-    except BaseException:
-        Path(temp_name).unlink(missing_ok=True)
-        raise
+def best_path(out: str | Path) -> Path:
+    """Where a run writing ``out`` keeps the model of its best validation PSNR so far: ``<out stem>.best<suffix>``."""
+    out = Path(out)
+    return out.with_name(f"{out.stem}.best{out.suffix}")
 
 
 @dataclass
@@ -306,8 +302,8 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
     bar = tqdm(total=config.steps, initial=step, desc=f"train {config.arch}", unit="step", disable=not config.progress, mininterval=5.0, dynamic_ncols=True)
     terms: dict[str, float] = {}
 
-    def save() -> None:
-        extra = {
+    def model_extra() -> dict[str, Any]:
+        return {
             "recipe": config.to_dict(),
             "step": step,
             "elapsed_s": round(elapsed_s, 1),
@@ -318,13 +314,16 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
             "parameters": count_parameters(generator),
             "device": str(device),
         }
-        save_checkpoint(out, generator, extra=extra)
-        _save_atomic(state_path, {
+
+    def save() -> None:
+        save_checkpoint(out, generator, extra=model_extra())
+        state = {
             "step": step, "elapsed_s": elapsed_s, "history": history, "recipe": config.to_dict(),
             "generator": generator.state_dict(), "discriminator": discriminator.state_dict(),
             "opt_g": opt_g.state_dict(), "opt_d": opt_d.state_dict(),
             "torch_rng": torch.get_rng_state(),
-        })
+        }
+        atomic_write(state_path, lambda stream: torch.save(state, stream))
 
     while step < config.steps and (config.time_budget_s is None or elapsed_s < config.time_budget_s):
         started = time.perf_counter()
@@ -350,6 +349,8 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
             metrics = evaluate_windows(generator, val_windows, val_labels, device)
             history.append({"step": step, "elapsed_s": round(elapsed_s, 1), **{k: round(v, 4) for k, v in metrics.items()}, "l1": round(terms["l1"], 5)})
             bar.write(f"step {step} ({elapsed_s:.0f} s): val PSNR {metrics['psnr']:.3f} dB, SSIM {metrics['ssim']:.4f}, train L1 {terms['l1']:.4f}")
+            if history[-1]["psnr"] >= max(h["psnr"] for h in history):  # compare the same rounded values
+                save_checkpoint(best_path(out), generator, extra=model_extra() | {"selected": f"best validation PSNR, step {step}"})
         if step % config.checkpoint_every == 0:
             save()
     bar.close()
