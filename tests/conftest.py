@@ -32,3 +32,14 @@ def data_root() -> Path:
     if DATA_ROOT is None:
         pytest.fail("real maps not found: set SENSEEXPO_DATA to the folder holding kth/, houseexpo/, mrpb/ (default ../shared/maps)")
     return DATA_ROOT
+
+
+@pytest.fixture()
+def one_torch_thread():
+    """One torch intra-op thread for a test: on the shared 2-core machine 2 OpenMP threads collapse under load."""
+    import torch
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)

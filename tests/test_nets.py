@@ -29,13 +29,7 @@ from senseexpo_gym.predictors.torch_predictor import TorchPredictor, export_onnx
 torch.manual_seed(0)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    """One intra-op thread for this module: on the shared 2-core machine, 2 OpenMP threads collapse under load."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 # Paper Table I sizes (LaMa: 27.0M LaMa-Fourier, 51.0M Big LaMa; "S" has no paper figure).
 PAPER_PARAMETERS = {

@@ -27,13 +27,7 @@ from senseexpo_gym.predictors.metrics import (
 RNG = np.random.default_rng(7)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def one_torch_thread():
-    """One intra-op thread for this module: on the shared 2-core machine, 2 OpenMP threads collapse under load."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def skimage_ssim(a: np.ndarray, b: np.ndarray) -> float:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from senseexpo_gym.errors import PredictorError
 from senseexpo_gym.predictors import pretrained
@@ -19,12 +18,7 @@ from senseexpo_gym.predictors.nets import count_parameters
 from senseexpo_gym.predictors.registry import make_predictor, registered_predictors
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
