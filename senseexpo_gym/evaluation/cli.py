@@ -21,8 +21,12 @@ from senseexpo_gym.evaluation.plots import plot_all
 from senseexpo_gym.evaluation.runner import EvaluationConfig, evaluate, procedural_maps
 from senseexpo_gym.policies import POLICY_NAMES
 
-#: ``--quick``: three procedural houses and two procedural office floors, every policy, one seed, 1000 steps.
+#: ``--quick``: three procedural houses and two procedural office floors, every policy, one seed,
+#: 1000 steps, two worker processes, the non-learned "smoothing" predictor unless --predictor is
+#: given (about a minute on 2 cores; with SenseExpoNet-S it takes about 4 minutes).
 QUICK_MAX_STEPS = 1000
+QUICK_WORKERS = 2
+QUICK_PREDICTOR = "smoothing"
 
 
 def quick_maps() -> list:
@@ -37,12 +41,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seeds", nargs="+", type=int, default=[0], help="episode seeds (env and policy)")
     parser.add_argument("--starts", nargs="+", type=int, help="published start indices (default: every published start of each map)")
     parser.add_argument("--max-steps", type=int, default=QUICK_MAX_STEPS, help="time steps before an episode is truncated")
-    parser.add_argument("--workers", type=int, default=1, help="parallel worker processes")
+    parser.add_argument("--workers", type=int, default=None, help=f"parallel worker processes (default 1; {QUICK_WORKERS} with --quick)")
     parser.add_argument("--predictor", default=None, help="predictor name or checkpoint for the env (default: the env's)")
     parser.add_argument("--env-id", default="SenseExpo-v0", help="registered env id")
     parser.add_argument("--out", default="senseexpo-bench-results", help="output folder (episodes/, CSV and markdown tables, figures)")
     parser.add_argument("--reference", default=None, help="policy the time ratios are relative to (default nearest_frontier)")
-    parser.add_argument("--quick", action="store_true", help="3 procedural houses + 2 procedural offices, under a minute (the default without --maps)")
+    parser.add_argument("--quick", action="store_true", help="3 procedural houses + 2 procedural offices with the smoothing predictor, about a minute (the default without --maps)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return parser
 
@@ -53,10 +57,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     quick = args.quick or not args.maps
     maps = quick_maps() if quick else args.maps
     max_steps = args.max_steps
-    env_overrides = {"predictor": args.predictor} if args.predictor else {}
+    workers = args.workers if args.workers is not None else (QUICK_WORKERS if quick else 1)
+    predictor = args.predictor or (QUICK_PREDICTOR if quick else None)
+    env_overrides = {"predictor": predictor} if predictor else {}
     out = Path(args.out)
     try:
-        config = EvaluationConfig(env_id=args.env_id, env_overrides=env_overrides, max_steps=max_steps, workers=args.workers,
+        config = EvaluationConfig(env_id=args.env_id, env_overrides=env_overrides, max_steps=max_steps, workers=workers,
                                   out_dir=str(out), progress=not args.no_progress)
         result = evaluate(args.policies, maps, args.starts if args.starts else "published", args.seeds, config)
     except SenseExpoError as exc:
