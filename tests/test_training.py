@@ -97,6 +97,8 @@ def test_training_split_never_touches_kth_test_floors(tiny_dataset, data_root):
 
 def test_training_lowers_the_loss_and_resumes_identically(tiny_dataset, tmp_path, monkeypatch):
     monkeypatch.setattr(training, "_resnet_pl_warned", False)  # the warning is given once per process
+    monkeypatch.setenv("SENSEEXPO_WEIGHTS", str(tmp_path))  # no ResNetPL weights here, whatever this machine holds
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "torch_home"))
     torch.manual_seed(0)
     untrained_l1 = _l1_on(tiny_dataset, build_generator("senseexpo-s", WINDOW_CELLS))
     common = {"data_dir": str(tiny_dataset), "arch": "senseexpo-s", "batch_size": 4, "lr": 3e-3, "seed": 1, "checkpoint_every": 3, "progress": False, "val_dir": str(tiny_dataset), "val_every": 3, "val_samples": 8}

@@ -151,7 +151,8 @@ def find_weights_file(filename: str, purpose: str, weights_dir: str | Path | Non
     )
 
 
-def _read_state_dict(path: Path, purpose: str) -> dict[str, torch.Tensor]:
+def read_state_dict(path: Path, purpose: str) -> dict[str, torch.Tensor]:
+    """The tensors of a local weights file (``torch.load`` weights-only), or a :class:`PredictorError` naming the file."""
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:
@@ -161,7 +162,7 @@ def _read_state_dict(path: Path, purpose: str) -> dict[str, torch.Tensor]:
     return state
 
 
-def _load_matching(module: nn.Module, state: dict[str, torch.Tensor], path: Path, purpose: str) -> None:
+def load_matching_state(module: nn.Module, state: dict[str, torch.Tensor], path: Path, purpose: str) -> None:
     """Load the tensors ``module`` needs from ``state`` (extra keys such as classifiers are ignored)."""
     own = module.state_dict()
     needed = [name for name in own if not name.endswith("num_batches_tracked")]
@@ -296,12 +297,12 @@ class LPIPS:
         purpose = f"LPIPS-{net}"
         backbone = build().eval()
         path = find_weights_file(backbone_file, f"{purpose} (ImageNet backbone)", weights_dir)
-        state = _read_state_dict(path, purpose)
-        _load_matching(backbone, state, path, purpose)  # torchvision keys "features.<i>.*"; the classifier is ignored
+        state = read_state_dict(path, purpose)
+        load_matching_state(backbone, state, path, purpose)  # torchvision keys "features.<i>.*"; the classifier is ignored
         for parameter in backbone.parameters():
             parameter.requires_grad_(False)
         lin_path = _lpips_linear_file(net, weights_dir)
-        lin_state = _read_state_dict(lin_path, purpose)
+        lin_state = read_state_dict(lin_path, purpose)
         try:
             weights = [lin_state[f"lin{layer}.model.1.weight"].flatten() for layer in range(5)]
         except KeyError as exc:
@@ -544,7 +545,7 @@ class FIDInceptionV3(nn.Module):
         """The network with pytorch-fid's weights read from a local file (see the module docstring)."""
         network = cls().eval()
         path = find_weights_file(cls.WEIGHTS_FILE, "FID (Inception-v3)", weights_dir)
-        _load_matching(network, _read_state_dict(path, "FID"), path, "FID")
+        load_matching_state(network, read_state_dict(path, "FID"), path, "FID")
         for parameter in network.parameters():
             parameter.requires_grad_(False)
         return network

@@ -7,10 +7,11 @@
   label or predicted probabilities), both the generator's and the discriminator's terms
   **masked to the uncertain part of the window** (the mask is average-pooled to the
   discriminator's patch grid and the BCE is averaged with it as weights).
-* ``L_ResNetPL``: needs the ADE20k dilated ResNet50 encoder weights at
-  ``$SENSEEXPO_WEIGHTS/ade20k_resnet50dilated_encoder.pth``. This version does **not**
-  implement that term: training always runs without it, warns once, and records
-  ``resnet_pl: False`` in the checkpoint (see :func:`resnet_pl_available` for the reason given).
+* ``L_ResNetPL``: LaMa's perceptual loss on a frozen ADE20k dilated ResNet50
+  (:mod:`senseexpo_gym.predictors.resnet_pl`), whose weights are read from
+  ``$SENSEEXPO_WEIGHTS/ade20k_resnet50dilated_encoder.pth`` (or torch hub's cache). When the
+  file is absent, training runs without the term, warns once, and records ``resnet_pl: False``
+  and the reason in the checkpoint; a run resumes only with the same choice.
 * ``L_1``: mean absolute error between the predicted probabilities and the 0/1 label over the
   **whole window** (the metrics, PSNR / SSIM, are computed over the whole window too).
 * Optional, not in the paper: ``bce_weight * L_BCE``, pixel-wise binary cross-entropy on the
@@ -19,7 +20,7 @@
   *mean*; with a short CPU budget the shipped S models were trained with ``bce_weight = 1``
   (see the model card).
 
-Defaults (the paper gives no weights): w1 = 0.1, w2 = 30 (LaMa's ResNetPL weight; unused),
+Defaults (the paper gives no weights): w1 = 0.1, w2 = 30 (LaMa's ResNetPL weight),
 w3 = 1; Adam (beta1 0.5, beta2 0.999), generator lr 1e-3, discriminator lr 2e-4.
 
 Outputs: ``out`` is a model checkpoint (:func:`~senseexpo_gym.predictors.checkpoint.save_checkpoint`,
@@ -40,7 +41,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import os
 import time
 import warnings
 from collections.abc import Callable
@@ -53,11 +53,11 @@ import torch
 import torch.nn.functional as F
 
 from senseexpo_gym.atomic import atomic_write
-from senseexpo_gym.errors import ConfigError, PredictorError
+from senseexpo_gym.errors import ConfigError, MapNotFoundError, PredictorError
 from senseexpo_gym.predictors.base import UNCERTAIN_CHANNEL
 from senseexpo_gym.predictors.checkpoint import save_checkpoint
 from senseexpo_gym.predictors.dataset import WindowDataset, load_split_arrays
-from senseexpo_gym.predictors.metrics import WEIGHTS_ENV, psnr, ssim
+from senseexpo_gym.predictors.metrics import psnr, ssim
 from senseexpo_gym.predictors.nets import (
     DiscriminatorConfig,
     LamaConfig,
@@ -68,10 +68,10 @@ from senseexpo_gym.predictors.nets import (
     build_network,
     count_parameters,
 )
+from senseexpo_gym.predictors.resnet_pl import ResNetPerceptualLoss
 
 log = logging.getLogger(__name__)
 
-RESNET_PL_WEIGHTS_FILE = "ade20k_resnet50dilated_encoder.pth"
 RESUME_SUFFIX = ".resume.pt"
 _ARCH_FAMILIES = {"senseexpo": ("senseexpo_net", SenseExpoNetConfig), "unet": ("unet", UNetConfig), "lama": ("lama", LamaConfig)}
 _resnet_pl_warned = False
@@ -150,13 +150,15 @@ def build_generator(arch: str, window_cells: int) -> OccupancyNet:
     return build_network(arch_name, config_class.for_size(size, **overrides))
 
 
-def resnet_pl_available() -> tuple[bool, str]:
-    """Whether the ResNetPL term can be used, and why not. Always False in this version (the term is not implemented)."""
-    folder = os.environ.get(WEIGHTS_ENV)
-    path = Path(folder) / RESNET_PL_WEIGHTS_FILE if folder else None
-    if path is None or not path.is_file():
-        return False, f"ResNetPL weights absent (place {RESNET_PL_WEIGHTS_FILE} in ${WEIGHTS_ENV})"
-    return False, f"ResNetPL weights found at {path}, but this version does not implement the ResNetPL loss"
+def load_resnet_pl(weight: float) -> tuple[ResNetPerceptualLoss | None, str]:
+    """The ResNetPL loss module when ``weight`` > 0 and its weights file is on this machine, else None; plus why."""
+    if weight <= 0:
+        return None, "ResNetPL off (resnet_pl_weight = 0)"
+    try:
+        loss = ResNetPerceptualLoss.pretrained()
+    except MapNotFoundError as exc:
+        return None, f"ResNetPL weights absent: {exc}"
+    return loss, "ResNetPL on (ADE20k dilated ResNet50 encoder)"
 
 
 def _warn_resnet_pl_once(reason: str) -> None:
@@ -179,9 +181,10 @@ def masked_bce(logits: torch.Tensor, target_real: bool, weights: torch.Tensor) -
 
 
 def generator_losses(
-    generator: OccupancyNet, discriminator: PatchDiscriminator, windows: torch.Tensor, labels: torch.Tensor, config: TrainConfig
+    generator: OccupancyNet, discriminator: PatchDiscriminator, windows: torch.Tensor, labels: torch.Tensor, config: TrainConfig,
+    resnet_pl: ResNetPerceptualLoss | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, dict[str, float]]:
-    """(total generator loss, detached probabilities, loss terms) for one batch."""
+    """(total generator loss, detached probabilities, loss terms) for one batch (ResNetPL only when its module is given)."""
     logits = generator(windows)
     probabilities = torch.sigmoid(logits)
     l1 = (probabilities - labels).abs().mean()
@@ -191,6 +194,10 @@ def generator_losses(
         bce = F.binary_cross_entropy_with_logits(logits, labels)
         total = total + config.bce_weight * bce
         terms["bce"] = float(bce.detach())
+    if resnet_pl is not None and config.resnet_pl_weight > 0:
+        perceptual = resnet_pl(probabilities, labels)
+        total = total + config.resnet_pl_weight * perceptual
+        terms["resnet_pl"] = float(perceptual.detach())
     if config.adv_weight > 0:
         weights = unknown_patch_weights(windows, discriminator.output_stride)
         adv = masked_bce(discriminator(windows, probabilities), True, weights)
@@ -282,8 +289,11 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
     discriminator = PatchDiscriminator(DiscriminatorConfig()).to(device)
     opt_g = torch.optim.Adam(generator.parameters(), lr=config.lr, betas=(0.5, 0.999))
     opt_d = torch.optim.Adam(discriminator.parameters(), lr=config.disc_lr, betas=(0.5, 0.999))
-    use_resnet_pl, resnet_pl_reason = resnet_pl_available()
-    if config.resnet_pl_weight > 0 and not use_resnet_pl:
+    resnet_pl, resnet_pl_reason = load_resnet_pl(config.resnet_pl_weight)
+    use_resnet_pl = resnet_pl is not None
+    if resnet_pl is not None:
+        resnet_pl = resnet_pl.to(device)
+    elif config.resnet_pl_weight > 0:
         _warn_resnet_pl_once(resnet_pl_reason)
 
     out = Path(config.out).expanduser()
@@ -291,7 +301,7 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
     state_path = resume_path(out)
     step, elapsed_s, history = 0, 0.0, []
     if state_path.is_file():
-        step, elapsed_s, history = _restore(state_path, config, generator, discriminator, opt_g, opt_d)
+        step, elapsed_s, history = _restore(state_path, config, use_resnet_pl, generator, discriminator, opt_g, opt_d)
         log.info("resumed %s at step %d (%.0f s trained)", state_path, step, elapsed_s)
 
     order = _BatchOrder(len(dataset), config.seed)
@@ -318,7 +328,7 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
     def save() -> None:
         save_checkpoint(out, generator, extra=model_extra())
         state = {
-            "step": step, "elapsed_s": elapsed_s, "history": history, "recipe": config.to_dict(),
+            "step": step, "elapsed_s": elapsed_s, "history": history, "recipe": config.to_dict(), "resnet_pl": use_resnet_pl,
             "generator": generator.state_dict(), "discriminator": discriminator.state_dict(),
             "opt_g": opt_g.state_dict(), "opt_d": opt_d.state_dict(),
             "torch_rng": torch.get_rng_state(),
@@ -329,7 +339,7 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
         started = time.perf_counter()
         windows, labels = dataset.batch(order.batch(step, config.batch_size))
         windows, labels = windows.to(device), labels.to(device)
-        loss_g, fake, terms = generator_losses(generator, discriminator, windows, labels, config)
+        loss_g, fake, terms = generator_losses(generator, discriminator, windows, labels, config, resnet_pl)
         opt_g.zero_grad(set_to_none=True)
         loss_g.backward()
         opt_g.step()
@@ -358,13 +368,23 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
     return TrainResult(step=step, elapsed_s=elapsed_s, checkpoint=out, history=history, last_losses=terms)
 
 
-def _restore(path: Path, config: TrainConfig, generator: OccupancyNet, discriminator: PatchDiscriminator,
+def _restore(path: Path, config: TrainConfig, use_resnet_pl: bool, generator: OccupancyNet, discriminator: PatchDiscriminator,
              opt_g: torch.optim.Optimizer, opt_d: torch.optim.Optimizer) -> tuple[int, float, list[dict[str, float]]]:
-    """Load the resume state of ``path`` into the given modules / optimizers; returns (step, elapsed_s, history)."""
+    """Load the resume state of ``path`` into the given modules / optimizers; returns (step, elapsed_s, history).
+
+    A run resumes only with the loss it started with: a ResNetPL term that appeared or
+    disappeared since (weights file added or removed) is refused with a clear error.
+    """
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
         if state["recipe"]["arch"] != config.arch:
             raise PredictorError(f"resume state {path} is of architecture {state['recipe']['arch']!r}, not {config.arch!r}; use another out path")
+        started_with = bool(state.get("resnet_pl", False))
+        if started_with != use_resnet_pl:
+            raise PredictorError(
+                f"resume state {path} was trained {'with' if started_with else 'without'} the ResNetPL loss but it is now "
+                f"{'available' if use_resnet_pl else 'unavailable'}; restore the weights file, set resnet_pl_weight to 0, "
+                "or use another out path")
         generator.load_state_dict(state["generator"])
         discriminator.load_state_dict(state["discriminator"])
         opt_g.load_state_dict(state["opt_g"])
