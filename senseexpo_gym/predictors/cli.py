@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import io
 import json
 import math
 import sys
@@ -16,9 +17,16 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from senseexpo_gym.atomic import atomic_write_bytes
 from senseexpo_gym.errors import SenseExpoError
 
 DEFAULT_DATASET_NAMES = {"train": "kth-train", "test": "kth-test", "houseexpo": "houseexpo-test"}
+DEFAULT_GLOBAL_DATASET_NAMES = {"train": "kth-train-global", "test": "kth-test-global", "houseexpo": "houseexpo-global"}
+#: Table columns (row keys) and their titles, in display order; a table shows the ones its rows have.
+COLUMN_TITLES = {
+    "predictor": "Predictor", "paradigm": "Paradigm", "params": "Params", "samples": "Samples", "psnr": "PSNR (dB)",
+    "ssim": "SSIM", "psnr_unobserved": "PSNR unobserved (dB)", "lpips_alex": "LPIPS (Alex)", "fid": "FID",
+}
 
 
 def _fail(message: str) -> int:
@@ -30,17 +38,21 @@ def _fail(message: str) -> int:
 
 
 def dataset_main(argv: Sequence[str] | None = None) -> int:
-    """``senseexpo-dataset --split train|test|houseexpo --samples N [--out DIR] [--seed S]``: generate a local-window dataset."""
+    """``senseexpo-dataset --split train|test|houseexpo --samples N [--out DIR] [--seed S] [--global-maps]``: generate a dataset."""
     from senseexpo_gym.predictors.dataset import (
         SPLITS,
         default_dataset_dir,
         generate_dataset,
         split_maps,
     )
+    from senseexpo_gym.predictors.global_maps import generate_global_dataset
 
     parser = argparse.ArgumentParser(prog="senseexpo-dataset", description="Generate predictor training / test samples with the simulator.")
     parser.add_argument("--split", choices=SPLITS, required=True, help="train: KTH XML training floors; test: KTH test floors; houseexpo: HouseExpo PNGs")
-    parser.add_argument("--samples", type=int, required=True, help="number of (window, label) pairs")
+    parser.add_argument("--samples", type=int, default=None, help="number of (window, label) pairs (local windows; required without --global-maps)")
+    parser.add_argument("--global-maps", action="store_true",
+                        help="whole-map samples for the global-vs-local robustness test instead of local windows (every map of the split)")
+    parser.add_argument("--episodes-per-map", type=int, default=2, help="with --global-maps: episodes (samples) per map")
     parser.add_argument("--out", type=Path, default=None, help="output folder (default ~/.cache/senseexpo_gym/datasets/<split name>, or $SENSEEXPO_DATASETS/...)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--window-cells", type=int, default=256, help="window side in 0.1 m cells")
@@ -48,10 +60,20 @@ def dataset_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--data-root", type=Path, default=None, help="folder holding kth/ and houseexpo/ (default: $SENSEEXPO_DATA or ../shared/maps)")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
-    out = args.out if args.out is not None else default_dataset_dir(DEFAULT_DATASET_NAMES[args.split])
+    if not args.global_maps and args.samples is None:
+        return _fail("--samples is required for a local-window dataset (or pass --global-maps)")
+    name = DEFAULT_DATASET_NAMES[args.split] if not args.global_maps else DEFAULT_GLOBAL_DATASET_NAMES[args.split]
+    out = args.out if args.out is not None else default_dataset_dir(name)
     try:
+        maps = split_maps(args.split, args.data_root)
+        if args.global_maps:
+            manifest = generate_global_dataset(maps, out, args.seed, episodes_per_map=args.episodes_per_map, split=args.split,
+                                               progress=not args.no_progress)
+            print(f"{manifest['samples']} whole-map samples from {len(maps)} maps in {manifest['generation_s']} s "
+                  f"({manifest['skipped_fully_observed']} fully observed episodes skipped) -> {out}")
+            return 0
         manifest = generate_dataset(
-            split_maps(args.split, args.data_root), out, args.samples, args.seed, split=args.split,
+            maps, out, args.samples, args.seed, split=args.split,
             window_cells=args.window_cells, shard_samples=args.shard_samples, progress=not args.no_progress,
         )
     except (SenseExpoError, ValueError, FileNotFoundError) as exc:
@@ -200,9 +222,9 @@ def _cell(value: Any) -> str:
 
 
 def rows_to_markdown(rows: Sequence[dict[str, Any]], title: str = "") -> str:
-    """The rows as a markdown table (columns: predictor, params, samples, PSNR, SSIM, LPIPS-Alex, FID)."""
-    columns = ["predictor", "params", "samples", "psnr", "ssim", "lpips_alex", "fid"]
-    header = ["Predictor", "Params", "Samples", "PSNR (dB)", "SSIM", "LPIPS (Alex)", "FID"]
+    """The rows as a markdown table, columns in :data:`COLUMN_TITLES` order (those the first row has)."""
+    columns = [c for c in COLUMN_TITLES if rows and c in rows[0]]
+    header = [COLUMN_TITLES[c] for c in columns]
     lines = ([f"### {title}", ""] if title else []) + ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(_cell(row.get(c, "")) for c in columns) + " |" for row in rows]
     return "\n".join(lines) + "\n"
@@ -212,7 +234,8 @@ def eval_main(argv: Sequence[str] | None = None) -> int:
     """``senseexpo-eval-predictor --checkpoints a.pt senseexpo-s ... --data DIR [--out PREFIX]``: a Table-I-style comparison."""
     parser = argparse.ArgumentParser(prog="senseexpo-eval-predictor", description="PSNR / SSIM (/ LPIPS / FID when weights exist) of predictors on a dataset.")
     parser.add_argument("--checkpoints", nargs="+", required=True, help="checkpoint paths or registered names (senseexpo-s, unet-s, smoothing, none, ...)")
-    parser.add_argument("--data", required=True, help="dataset folder (senseexpo-dataset output)")
+    parser.add_argument("--data", required=True, help="dataset folder (senseexpo-dataset output; a --global-maps folder gives the global-vs-local table)")
+    parser.add_argument("--paradigms", nargs="+", default=["global", "local"], help="whole-map datasets: global and / or local prediction")
     parser.add_argument("--limit", type=int, default=None, help="use only the first N samples")
     parser.add_argument("--out", type=Path, default=None, help="write PREFIX.md and PREFIX.csv")
     parser.add_argument("--no-perceptual", action="store_true", help="skip LPIPS / FID")
@@ -220,20 +243,26 @@ def eval_main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     import torch
 
+    from senseexpo_gym.predictors.global_maps import evaluate_global_paradigms, is_global_dataset
+
     torch.set_num_threads(args.num_threads)
     try:
-        rows = evaluate_predictors(args.checkpoints, args.data, args.limit, with_perceptual=not args.no_perceptual)
+        if is_global_dataset(args.data):
+            rows = evaluate_global_paradigms(args.checkpoints, args.data, args.paradigms, args.limit, progress=True)
+        else:
+            rows = evaluate_predictors(args.checkpoints, args.data, args.limit, with_perceptual=not args.no_perceptual)
     except (SenseExpoError, ValueError, FileNotFoundError) as exc:
         return _fail(str(exc))
     table = rows_to_markdown(rows, title=f"{args.data}")
     print(table)
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        Path(str(args.out) + ".md").write_text(table)
-        with open(str(args.out) + ".csv", "w", newline="") as stream:
-            writer = csv.DictWriter(stream, fieldnames=list(rows[0]))
-            writer.writeheader()
-            writer.writerows(rows)
+        atomic_write_bytes(Path(str(args.out) + ".md"), table.encode())
+        text = io.StringIO(newline="")
+        writer = csv.DictWriter(text, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+        atomic_write_bytes(Path(str(args.out) + ".csv"), text.getvalue().encode())
     return 0
 
 

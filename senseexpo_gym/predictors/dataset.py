@@ -119,7 +119,7 @@ def _action_for_cell(grid: OccupancyGrid, row: float, col: float) -> np.ndarray:
     return np.clip(np.array([ax, ay], dtype=np.float32), -1.0, 1.0)
 
 
-class _FloorSimulator:
+class FloorSimulator:
     """One floor's exploration env, reused across episodes (loading a floor is the slow part)."""
 
     def __init__(self, path: Path, window_cells: int, driver: DriverConfig) -> None:
@@ -134,12 +134,14 @@ class _FloorSimulator:
         )
         self.env.reset(seed=0)  # loads the floor now, so a floor the library rejects fails here, before any sample
 
-    def episode(self, seed: int, rng: np.random.Generator, window_buf: np.ndarray, label_buf: np.ndarray) -> Iterator[tuple[int, int]]:
-        """Run one exploring episode; at each recorded step fill the buffers and yield the robot cell."""
+    def drive(self, seed: int, rng: np.random.Generator, include_start: bool = False) -> Iterator[tuple[int, int]]:
+        """Run one exploring episode (reset with ``seed``), yielding the robot cell after every step (and first the start cell)."""
         env, driver = self.env, self.driver
         env.reset(seed=seed)
         grid = env.grid
-        recorded, since_goal, action = 0, driver.goal_patience_steps, None
+        if include_start:
+            yield grid.cell_of(env._body.pose.x_m, env._body.pose.y_m)
+        since_goal, action = driver.goal_patience_steps, None
         for _ in range(driver.max_steps_per_episode):
             if action is None or since_goal >= driver.goal_patience_steps:
                 action = self._frontier_goal(grid, rng)
@@ -150,16 +152,26 @@ class _FloorSimulator:
             since_goal += 1
             if info["goal_reached"] or info["goal_unreachable"]:
                 since_goal = driver.goal_patience_steps
-            if rng.random() < driver.record_probability:
-                centre = grid.cell_of(env._body.pose.x_m, env._body.pose.y_m)
-                env._belief.local_window_into(centre, window_buf)
-                ground_truth_window(grid, centre, label_buf)
-                yield centre
-                recorded += 1
-                if recorded >= driver.samples_per_episode:
-                    return
+            yield grid.cell_of(env._body.pose.x_m, env._body.pose.y_m)
             if terminated or truncated:
                 return
+
+    @property
+    def observed(self) -> np.ndarray:
+        """The episode's observed map so far (uint8 codes, read-only view)."""
+        return self.env._belief.observed
+
+    def episode(self, seed: int, rng: np.random.Generator, window_buf: np.ndarray, label_buf: np.ndarray) -> Iterator[tuple[int, int]]:
+        """Run one exploring episode; at each recorded step fill the buffers and yield the robot cell."""
+        recorded = 0
+        for centre in self.drive(seed, rng):
+            if rng.random() < self.driver.record_probability:
+                self.env._belief.local_window_into(centre, window_buf)
+                ground_truth_window(self.env.grid, centre, label_buf)
+                yield centre
+                recorded += 1
+                if recorded >= self.driver.samples_per_episode:
+                    return
 
     def _frontier_goal(self, grid: OccupancyGrid, rng: np.random.Generator) -> np.ndarray | None:
         regions = frontier_regions(self.env._belief.observed, min_size_cells=self.driver.min_frontier_cells)
@@ -224,7 +236,7 @@ def generate_dataset(
     for stale in out.glob("shard_*.npz"):
         stale.unlink()
     rng = np.random.default_rng(seed)
-    simulators: dict[int, _FloorSimulator] = {}
+    simulators: dict[int, FloorSimulator] = {}
     unusable: dict[str, str] = {}
     s = window_cells
     windows = np.zeros((shard_samples, 3, s, s), np.float32)
@@ -246,7 +258,7 @@ def generate_dataset(
             continue
         if index not in simulators:
             try:
-                simulators[index] = _FloorSimulator(maps[index], window_cells, driver)
+                simulators[index] = FloorSimulator(maps[index], window_cells, driver)
             except (ValueError, FileNotFoundError) as exc:  # library map errors: a floor without room for the robot...
                 unusable[str(maps[index])] = str(exc)
                 continue
