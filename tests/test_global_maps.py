@@ -154,7 +154,7 @@ def test_clis_make_and_score_a_whole_map_dataset(data_root, tmp_path, capsys):
 
 
 def test_foreign_or_damaged_whole_map_folders_are_named(houseexpo_global, tmp_path):
-    with pytest.raises(MapFormatError, match="not a whole-map dataset"):
+    with pytest.raises(MapFormatError, match="not a .senseexpo_gym.global_map_dataset. dataset manifest"):
         (tmp_path / "manifest.json").write_text(json.dumps({"format": "something else"}))
         load_global_dataset(tmp_path)
     broken = tmp_path / "broken"

@@ -311,8 +311,8 @@ def _progress_bar(total: int, description: str, enabled: bool) -> Any:
     return tqdm(total=total, desc=description, unit="sample", disable=not enabled, dynamic_ncols=True)
 
 
-def read_manifest(data_dir: str | os.PathLike) -> dict[str, Any]:
-    """The manifest of a dataset folder, format-checked; raises a clear error for a missing or foreign folder."""
+def read_manifest(data_dir: str | os.PathLike, expected_format: str = DATASET_FORMAT, expected_version: int = DATASET_FORMAT_VERSION) -> dict[str, Any]:
+    """The manifest of a dataset folder, checked to be of ``expected_format`` / version; a clear error for a missing or foreign folder."""
     path = Path(data_dir).expanduser() / MANIFEST_NAME
     if not path.is_file():
         raise MapNotFoundError(f"dataset folder {path.parent} has no {MANIFEST_NAME} (create it with senseexpo-dataset)")
@@ -320,10 +320,11 @@ def read_manifest(data_dir: str | os.PathLike) -> dict[str, Any]:
         manifest = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise MapFormatError(f"{path}: not valid JSON ({exc})") from exc
-    if not isinstance(manifest, dict) or manifest.get("format") != DATASET_FORMAT:
-        raise MapFormatError(f"{path}: not a senseexpo_gym predictor dataset manifest (no 'format': {DATASET_FORMAT!r})")
-    if manifest.get("format_version") != DATASET_FORMAT_VERSION:
-        raise MapFormatError(f"{path}: format version {manifest.get('format_version')!r}; this library reads {DATASET_FORMAT_VERSION}")
+    if not isinstance(manifest, dict) or manifest.get("format") != expected_format:
+        found = manifest.get("format") if isinstance(manifest, dict) else None
+        raise MapFormatError(f"{path}: not a {expected_format!r} dataset manifest (its 'format' is {found!r})")
+    if manifest.get("format_version") != expected_version:
+        raise MapFormatError(f"{path}: format version {manifest.get('format_version')!r}; this library reads {expected_version}")
     return manifest
 
 

@@ -40,7 +40,7 @@ from senseexpo_gym.core.belief import encode_window_into, fuse_newest_prediction
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN
 from senseexpo_gym.errors import ConfigError, MapFormatError, MapNotFoundError
 from senseexpo_gym.predictors.base import Predictor
-from senseexpo_gym.predictors.dataset import MANIFEST_NAME, RESOLUTION_M, DriverConfig, FloorSimulator, floor_name
+from senseexpo_gym.predictors.dataset import MANIFEST_NAME, RESOLUTION_M, DriverConfig, FloorSimulator, floor_name, read_manifest
 from senseexpo_gym.predictors.metrics import psnr, ssim
 
 GLOBAL_DATASET_FORMAT = "senseexpo_gym.global_map_dataset"
@@ -155,17 +155,7 @@ def is_global_dataset(data_dir: str | os.PathLike) -> bool:
 def load_global_dataset(data_dir: str | os.PathLike, limit: int | None = None) -> list[GlobalSample]:
     """The samples of a whole-map dataset folder (the first ``limit``), with clear errors for missing or foreign files."""
     folder = Path(data_dir).expanduser()
-    path = folder / MANIFEST_NAME
-    if not path.is_file():
-        raise MapNotFoundError(f"dataset folder {folder} has no {MANIFEST_NAME} (create it with senseexpo-dataset --global-maps)")
-    try:
-        manifest = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise MapFormatError(f"{path}: not valid JSON ({exc})") from exc
-    if not isinstance(manifest, dict) or manifest.get("format") != GLOBAL_DATASET_FORMAT:
-        raise MapFormatError(f"{path}: not a whole-map dataset manifest (no 'format': {GLOBAL_DATASET_FORMAT!r})")
-    if manifest.get("format_version") != GLOBAL_DATASET_FORMAT_VERSION:
-        raise MapFormatError(f"{path}: format version {manifest.get('format_version')!r}; this library reads {GLOBAL_DATASET_FORMAT_VERSION}")
+    manifest = read_manifest(folder, GLOBAL_DATASET_FORMAT, GLOBAL_DATASET_FORMAT_VERSION)
     samples = []
     for record in manifest["records"][:limit]:
         file = folder / record["file"]
