@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -13,6 +14,7 @@ from senseexpo_gym.errors import ConfigError, MapFormatError
 from senseexpo_gym.loaders import list_collection
 from senseexpo_gym.predictors.base import Predictor
 from senseexpo_gym.predictors.cli import dataset_main, eval_main
+from senseexpo_gym.predictors.figures import global_figure_rows, observed_image, spread_indices
 from senseexpo_gym.predictors.global_maps import (
     GlobalSample,
     canvas_cells,
@@ -145,12 +147,22 @@ def test_clis_make_and_score_a_whole_map_dataset(data_root, tmp_path, capsys):
                          "--data-root", str(data_root), "--no-progress"]) == 0
     assert "whole-map samples from 70 maps" in capsys.readouterr().out
     assert eval_main(["--checkpoints", "smoothing", "--data", str(tmp_path / "g"), "--limit", "3", "--paradigms", "local",
-                      "--out", str(tmp_path / "table")]) == 0
+                      "--out", str(tmp_path / "table"), "--figure", str(tmp_path / "fig.png"), "--figure-samples", "2"]) == 0
+    figure = cv2.imread(str(tmp_path / "fig.png"))
+    assert figure is not None and figure.shape[1] > figure.shape[0] > 100  # 2 rows x 3 panels (observed, truth, smoothing local)
     table = (tmp_path / "table.md").read_text()
     assert "| Paradigm |" in table and "| smoothing | local | 0 | 3 |" in table
     assert (tmp_path / "table.csv").read_text().splitlines()[0] == "predictor,paradigm,params,samples,psnr,ssim,psnr_unobserved"
     assert dataset_main(["--split", "houseexpo", "--out", str(tmp_path / "x")]) == 2
     assert "--samples is required" in capsys.readouterr().err
+
+
+def test_figure_rows_show_input_truth_and_each_prediction(houseexpo_global):
+    rows = global_figure_rows(["none"], houseexpo_global, ["global", "local"], samples=3)
+    assert len(rows) == 3 and list(rows[0]) == ["observed", "ground truth", "none (global)", "none (local)"]
+    assert spread_indices(10, 3) == [0, 4, 9] and spread_indices(2, 5) == [0, 1]
+    image = observed_image(rows[0]["observed"])
+    assert np.isin(image, np.array([0.0, 0.6, 1.0], np.float32)).all() and image.shape == rows[0]["ground truth"].shape
 
 
 def test_foreign_or_damaged_whole_map_folders_are_named(houseexpo_global, tmp_path):

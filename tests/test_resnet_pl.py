@@ -70,7 +70,8 @@ def test_loss_is_zero_on_equal_maps_and_its_gradient_reaches_the_prediction_only
     assert float(loss(target.clone(), target)) == 0.0
     predicted = torch.full_like(target, 0.5, requires_grad=True)
     value = loss(predicted, target)
-    expected = sum(torch.mean((a - b) ** 2) for a, b in zip(encoder.eval()(occupancy_to_image(predicted)), encoder(occupancy_to_image(target))))
+    with torch.no_grad():
+        expected = sum(torch.mean((a - b) ** 2) for a, b in zip(encoder.eval()(occupancy_to_image(predicted)), encoder(occupancy_to_image(target))))
     assert float(value.detach()) > 0 and float(value.detach()) == pytest.approx(float(expected), rel=1e-5)
     value.backward()
     assert predicted.grad is not None and predicted.grad.abs().sum() > 0

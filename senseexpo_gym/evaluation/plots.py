@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from senseexpo_gym.atomic import atomic_write
 from senseexpo_gym.evaluation.results import EvaluationResult
 
 PANELS = (("coverage", "observed coverage"), ("prediction_accuracy", "prediction accuracy"))
@@ -59,7 +60,7 @@ def plot_dataset(result: EvaluationResult, dataset: str, path: str | os.PathLike
     fig.suptitle(f"{dataset}: mean over maps, starts and seeds (band: 25-75 %)")
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    atomic_write(out, lambda stream: fig.savefig(stream, format="png", dpi=110))
     plt.close(fig)
     return out
 

@@ -239,18 +239,26 @@ def eval_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--limit", type=int, default=None, help="use only the first N samples")
     parser.add_argument("--out", type=Path, default=None, help="write PREFIX.md and PREFIX.csv")
     parser.add_argument("--no-perceptual", action="store_true", help="skip LPIPS / FID")
+    parser.add_argument("--figure", type=Path, default=None, help="also write a PNG of a few samples: input, ground truth, each prediction")
+    parser.add_argument("--figure-samples", type=int, default=4, help="rows of --figure (samples spread over the set)")
     parser.add_argument("--num-threads", type=int, default=1)
     args = parser.parse_args(argv)
     import torch
 
+    from senseexpo_gym.predictors.figures import global_figure_rows, save_prediction_figure, window_figure_rows
     from senseexpo_gym.predictors.global_maps import evaluate_global_paradigms, is_global_dataset
 
     torch.set_num_threads(args.num_threads)
     try:
-        if is_global_dataset(args.data):
+        whole_maps = is_global_dataset(args.data)
+        if whole_maps:
             rows = evaluate_global_paradigms(args.checkpoints, args.data, args.paradigms, args.limit, progress=True)
         else:
             rows = evaluate_predictors(args.checkpoints, args.data, args.limit, with_perceptual=not args.no_perceptual)
+        if args.figure is not None:
+            figure_rows = (global_figure_rows(args.checkpoints, args.data, args.paradigms, args.figure_samples) if whole_maps
+                           else window_figure_rows(args.checkpoints, args.data, args.figure_samples))
+            save_prediction_figure(figure_rows, args.figure, title=str(args.data))
     except (SenseExpoError, ValueError, FileNotFoundError) as exc:
         return _fail(str(exc))
     table = rows_to_markdown(rows, title=f"{args.data}")

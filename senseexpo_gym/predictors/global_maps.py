@@ -38,7 +38,7 @@ import numpy as np
 from senseexpo_gym.atomic import atomic_write, atomic_write_bytes
 from senseexpo_gym.core.belief import encode_window_into, fuse_newest_prediction, window_bounds
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN
-from senseexpo_gym.errors import ConfigError, MapFormatError, MapNotFoundError
+from senseexpo_gym.errors import ConfigError, MapFormatError
 from senseexpo_gym.predictors.base import Predictor
 from senseexpo_gym.predictors.dataset import MANIFEST_NAME, RESOLUTION_M, DriverConfig, FloorSimulator, floor_name, read_manifest
 from senseexpo_gym.predictors.metrics import psnr, ssim
