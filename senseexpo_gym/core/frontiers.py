@@ -17,9 +17,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from senseexpo_gym.core.grid import FREE, UNKNOWN
+from senseexpo_gym.core.grid import FREE, UNKNOWN, nearest_passable_cell
 from senseexpo_gym.errors import ConfigError, MapContentError
-from senseexpo_gym.robot.path_planner import DEFAULT_ESCAPE_RADIUS_CELLS, nearest_passable_cell
 
 #: A half-open rectangular map window ``(row0, row1, col0, col1)``, as ``ExplorationMetrics.update_window`` takes.
 Window = tuple[int, int, int, int]
@@ -183,8 +182,9 @@ def passable_mask(cost_weights: np.ndarray) -> np.ndarray:
 
 
 #: How far (in cells) to look for a passable start when the robot's own cell is impassable (inflation can
-#: cover it): the navigator's start-escape radius, so policies and navigator agree on where the robot can go.
-START_SEARCH_RADIUS_CELLS = DEFAULT_ESCAPE_RADIUS_CELLS
+#: cover it). The navigator's A* uses the same value as its start-escape radius, so policies and
+#: navigator agree on where the robot can go.
+START_SEARCH_RADIUS_CELLS = 4
 
 
 def start_cell(cost_weights: np.ndarray, robot_rc: tuple[int, int]) -> tuple[int, int] | None:

@@ -250,3 +250,19 @@ def _resample_axis(a: np.ndarray, ratio: float, fill: int, axis: int) -> np.ndar
 def _resample_priority(a: np.ndarray, ratio: float, fill: int) -> np.ndarray:
     a = np.asarray(a, dtype=np.uint8)
     return _resample_axis(_resample_axis(a, ratio, fill, axis=0), ratio, fill, axis=1)
+
+
+def nearest_passable_cell(weights: np.ndarray, cell_rc: tuple[int, int], radius_cells: int) -> tuple[int, int] | None:
+    """The finite-weight cell nearest to ``cell_rc`` (Euclidean, within ``radius_cells``), or None."""
+    r, c = cell_rc
+    height, width = weights.shape
+    r0, r1 = max(r - radius_cells, 0), min(r + radius_cells + 1, height)
+    c0, c1 = max(c - radius_cells, 0), min(c + radius_cells + 1, width)
+    rows, cols = np.nonzero(np.isfinite(weights[r0:r1, c0:c1]))
+    if len(rows) == 0:
+        return None
+    distance_sq = (rows + r0 - r) ** 2 + (cols + c0 - c) ** 2
+    best = int(np.argmin(distance_sq))  # first minimum = smallest row, then column
+    if distance_sq[best] > radius_cells**2:
+        return None
+    return (int(rows[best] + r0), int(cols[best] + c0))

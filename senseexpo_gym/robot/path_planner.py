@@ -23,9 +23,10 @@ import math
 import numpy as np
 import pyastar2d
 
+from senseexpo_gym.core.frontiers import START_SEARCH_RADIUS_CELLS as DEFAULT_ESCAPE_RADIUS_CELLS
+from senseexpo_gym.core.grid import nearest_passable_cell
 from senseexpo_gym.errors import ActionError, MapContentError
 
-DEFAULT_ESCAPE_RADIUS_CELLS = 4
 DEFAULT_ESCAPE_WEIGHT = 50.0
 DEFAULT_GOAL_SNAP_RADIUS_CELLS = 5
 SHORTCUT_SAMPLE_SPACING_CELLS = 0.5
@@ -60,22 +61,6 @@ def plan_path(
             return None
     path = pyastar2d.astar_path(weights, start, goal, allow_diagonal=True)
     return None if path is None else path.astype(np.int64)
-
-
-def nearest_passable_cell(weights: np.ndarray, cell_rc: tuple[int, int], radius_cells: int) -> tuple[int, int] | None:
-    """The finite-weight cell nearest to ``cell_rc`` (Euclidean, within ``radius_cells``), or None."""
-    r, c = cell_rc
-    height, width = weights.shape
-    r0, r1 = max(r - radius_cells, 0), min(r + radius_cells + 1, height)
-    c0, c1 = max(c - radius_cells, 0), min(c + radius_cells + 1, width)
-    rows, cols = np.nonzero(np.isfinite(weights[r0:r1, c0:c1]))
-    if len(rows) == 0:
-        return None
-    distance_sq = (rows + r0 - r) ** 2 + (cols + c0 - c) ** 2
-    best = int(np.argmin(distance_sq))  # first minimum = smallest row, then column
-    if distance_sq[best] > radius_cells**2:
-        return None
-    return (int(rows[best] + r0), int(cols[best] + c0))
 
 
 def smooth_path(
