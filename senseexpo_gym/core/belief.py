@@ -26,7 +26,7 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
+from senseexpo_gym.core.grid import EMPTY_WINDOW, FREE, OCCUPIED, UNKNOWN, CellWindow, OccupancyGrid, Pose
 from senseexpo_gym.errors import ConfigError, PredictorError
 from senseexpo_gym.sensors import _raycast
 from senseexpo_gym.sensors.lidar import LidarScan
@@ -38,25 +38,6 @@ DEFAULT_FREE_PROBABILITY_THRESHOLD = 0.10
 
 
 
-class CellWindow(NamedTuple):
-    """A half-open rectangle of map cells ``rows [r0, r1) x cols [c0, c1)``; empty when r0 >= r1 or c0 >= c1."""
-
-    r0: int
-    r1: int
-    c0: int
-    c1: int
-
-    @property
-    def slices(self) -> tuple[slice, slice]:
-        """``(rows, cols)`` slices for indexing a map with this window."""
-        return slice(self.r0, self.r1), slice(self.c0, self.c1)
-
-    @property
-    def is_empty(self) -> bool:
-        return self.r0 >= self.r1 or self.c0 >= self.c1
-
-
-EMPTY_WINDOW = CellWindow(0, 0, 0, 0)
 
 
 class BeliefUpdate(NamedTuple):

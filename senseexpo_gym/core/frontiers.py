@@ -17,11 +17,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from senseexpo_gym.core.grid import FREE, UNKNOWN, nearest_passable_cell
+from senseexpo_gym.core.grid import FREE, UNKNOWN, CellWindow, nearest_passable_cell
 from senseexpo_gym.errors import ConfigError, MapContentError
 
 #: A half-open rectangular map window ``(row0, row1, col0, col1)``, as ``ExplorationMetrics.update_window`` takes.
-Window = tuple[int, int, int, int]
 
 
 def boundary_mask(inside: np.ndarray, outside: np.ndarray) -> np.ndarray:
@@ -150,7 +149,7 @@ class FrontierTracker:
         self.count = int(np.count_nonzero(self.mask))
         return self.count
 
-    def update(self, observed: np.ndarray, window: Window | None) -> int:
+    def update(self, observed: np.ndarray, window: CellWindow | None) -> int:
         """Account for a change of ``observed`` inside ``window`` (``None`` = whole map); returns the new count."""
         observed = self._check(observed)
         if window is None:
@@ -242,7 +241,7 @@ def _check_codes(observed: np.ndarray) -> np.ndarray:
     return observed
 
 
-def _clipped_window(window: Window, h: int, w: int) -> tuple[int, int, int, int]:
+def _clipped_window(window: CellWindow, h: int, w: int) -> tuple[int, int, int, int]:
     try:
         r0, r1, c0, c1 = (int(v) for v in window)
     except (TypeError, ValueError) as exc:

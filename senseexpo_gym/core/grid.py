@@ -266,3 +266,24 @@ def nearest_passable_cell(weights: np.ndarray, cell_rc: tuple[int, int], radius_
     if distance_sq[best] > radius_cells**2:
         return None
     return (int(rows[best] + r0), int(cols[best] + c0))
+
+
+class CellWindow(NamedTuple):
+    """A half-open rectangle of map cells ``rows [r0, r1) x cols [c0, c1)``; empty when r0 >= r1 or c0 >= c1."""
+
+    r0: int
+    r1: int
+    c0: int
+    c1: int
+
+    @property
+    def slices(self) -> tuple[slice, slice]:
+        """``(rows, cols)`` slices for indexing a map with this window."""
+        return slice(self.r0, self.r1), slice(self.c0, self.c1)
+
+    @property
+    def is_empty(self) -> bool:
+        return self.r0 >= self.r1 or self.c0 >= self.c1
+
+
+EMPTY_WINDOW = CellWindow(0, 0, 0, 0)

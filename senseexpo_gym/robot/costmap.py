@@ -30,7 +30,7 @@ import math
 import cv2
 import numpy as np
 
-from senseexpo_gym.core.grid import OCCUPIED, UNKNOWN
+from senseexpo_gym.core.grid import OCCUPIED, UNKNOWN, CellWindow
 from senseexpo_gym.errors import ConfigError, MapContentError
 
 SHORTCUT_EXTRA_CLEARANCE_CELLS = 1.0
@@ -40,7 +40,6 @@ SHORTCUT_EXTRA_CLEARANCE_CELLS = 1.0
 ``inflation_cells + sqrt(2)/2 + 1/4`` (about ``inflation_cells + 0.957``); 1.0 covers it.
 """
 
-Window = tuple[int, int, int, int]
 """A half-open cell window ``(row_start, row_stop, col_start, col_stop)``, like ``cells[r0:r1, c0:c1]``."""
 
 
@@ -86,9 +85,10 @@ class InflatedCostMap:
     def full_update(self, observed: np.ndarray) -> None:
         """Recompute every cell from the belief map (the baseline the incremental update must equal)."""
         observed = self._check_observed(observed)
-        self._recompute(observed, (0, self.shape[0], 0, self.shape[1]), (0, self.shape[0], 0, self.shape[1]))
+        whole_map = CellWindow(0, self.shape[0], 0, self.shape[1])
+        self._recompute(observed, whole_map, whole_map)
 
-    def update(self, observed: np.ndarray, window: Window | None) -> Window | None:
+    def update(self, observed: np.ndarray, window: CellWindow | None) -> CellWindow | None:
         """Recompute the cells a change inside ``window`` can affect; returns that (clipped) region, or None when empty."""
         observed = self._check_observed(observed)
         if window is None:
@@ -96,12 +96,13 @@ class InflatedCostMap:
         r0, r1, c0, c1 = self._clip(window, 0)
         if r0 >= r1 or c0 >= c1:
             return None
-        out = self._clip((r0, r1, c0, c1), self._margin_cells)
-        read = self._clip((r0, r1, c0, c1), 2 * self._margin_cells)
+        changed = CellWindow(r0, r1, c0, c1)
+        out = self._clip(changed, self._margin_cells)
+        read = self._clip(changed, 2 * self._margin_cells)
         self._recompute(observed, out, read)
         return out
 
-    def _recompute(self, observed: np.ndarray, out: Window, read: Window) -> None:
+    def _recompute(self, observed: np.ndarray, out: CellWindow, read: CellWindow) -> None:
         """Distance transform on ``read`` (padded with occupied cells where it touches the map border), weights on ``out``."""
         height, width = self.shape
         free = (observed[read[0] : read[1], read[2] : read[3]] != OCCUPIED).astype(np.uint8)
@@ -145,13 +146,13 @@ class InflatedCostMap:
             )
         return observed
 
-    def _clip(self, window: Window, margin: int) -> Window:
+    def _clip(self, window: CellWindow, margin: int) -> CellWindow:
         try:
             r0, r1, c0, c1 = (int(v) for v in window)
         except (TypeError, ValueError):
             raise MapContentError(f"a changed window must be (row_start, row_stop, col_start, col_stop), got {window!r}") from None
         height, width = self.shape
-        return (max(r0 - margin, 0), min(r1 + margin, height), max(c0 - margin, 0), min(c1 + margin, width))
+        return CellWindow(max(r0 - margin, 0), min(r1 + margin, height), max(c0 - margin, 0), min(c1 + margin, width))
 
 
 def _check_number(name: str, value: float, positive: bool = False) -> None:

@@ -26,7 +26,8 @@ import numpy as np
 from senseexpo_gym.core.grid import Pose
 from senseexpo_gym.errors import ActionError, ConfigError
 from senseexpo_gym.robot.body import RobotBody
-from senseexpo_gym.robot.costmap import InflatedCostMap, Window
+from senseexpo_gym.core.grid import CellWindow
+from senseexpo_gym.robot.costmap import InflatedCostMap
 from senseexpo_gym.robot.path_planner import DEFAULT_ESCAPE_WEIGHT, plan_path, shortcut_cells, smooth_path
 
 _AT_WAYPOINT_M = 1e-9
@@ -167,7 +168,7 @@ class Navigator:
         return None if self._goal_xy is None else self._goal_xy.copy()
 
     # ------------------------------------------------------------------ the time step
-    def note_belief_change(self, observed: np.ndarray, changed_window: Window | None) -> None:
+    def note_belief_change(self, observed: np.ndarray, changed_window: CellWindow | None) -> None:
         """Fold a belief change into the cost map now and mark the path for replanning if it crossed it.
 
         The env calls this right after each scan, so the cost map a planner reads is current;
@@ -177,7 +178,7 @@ class Navigator:
         if updated is not None and self._waypoints is not None and self._remaining_path_invalid():
             self._replan_needed = True
 
-    def step(self, observed: np.ndarray, changed_window: Window | None) -> NavigationStep:
+    def step(self, observed: np.ndarray, changed_window: CellWindow | None) -> NavigationStep:
         """Update the cost map for the belief change, replan if needed, drive at most one step length."""
         self.note_belief_change(observed, changed_window)
         if self._goal_xy is None:
