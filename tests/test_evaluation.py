@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import gymnasium as gym
 import pytest
 
 from senseexpo_gym.evaluation import (
@@ -198,3 +199,16 @@ def test_cli_quick_style_run_writes_tables_and_figures(tmp_path):
     summaries = (out / "summaries.csv").read_text().splitlines()
     assert len(summaries) == 3 and "T_to_50pct" in summaries[0]
     assert main(["--maps", "no-such-map-anywhere", "--out", str(out)]) == 2
+
+
+def test_a_policy_can_get_its_own_predictor_instead_of_the_envs():
+    from senseexpo_gym.evaluation.runner import _make_policy
+    from senseexpo_gym.predictors.heuristic import SmoothingPredictor, UniformPredictor
+
+    env = gym.make("SenseExpo-v0", predictor="smoothing")
+    try:
+        assert isinstance(_make_policy(PolicySpec("mapex"), env).predictors[0], SmoothingPredictor)
+        own = _make_policy(PolicySpec("mapex", {"predictor": "none", "refresh_every_steps": 3}), env)
+        assert isinstance(own.predictors[0], UniformPredictor) and own.config.refresh_every_steps == 3
+    finally:
+        env.close()

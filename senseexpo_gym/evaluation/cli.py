@@ -18,7 +18,7 @@ from typing import Sequence
 
 from senseexpo_gym.errors import SenseExpoError
 from senseexpo_gym.evaluation.plots import plot_all
-from senseexpo_gym.evaluation.runner import EvaluationConfig, evaluate, procedural_maps
+from senseexpo_gym.evaluation.runner import EvaluationConfig, PolicySpec, evaluate, procedural_maps
 from senseexpo_gym.policies import POLICY_NAMES
 
 #: ``--quick``: three procedural houses and two procedural office floors, every policy, one seed,
@@ -43,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--max-steps", type=int, default=QUICK_MAX_STEPS, help="time steps before an episode is truncated")
     parser.add_argument("--workers", type=int, default=None, help=f"parallel worker processes (default 1; {QUICK_WORKERS} with --quick)")
     parser.add_argument("--predictor", default=None, help="predictor name or checkpoint for the env (default: the env's)")
+    parser.add_argument("--mapex-predictor", default=None, help="predictor name or checkpoint for the MapEx-style planner's global prediction (default: the env's)")
     parser.add_argument("--env-id", default="SenseExpo-v0", help="registered env id")
     parser.add_argument("--out", default="senseexpo-bench-results", help="output folder (episodes/, CSV and markdown tables, figures)")
     parser.add_argument("--reference", default=None, help="policy the time ratios are relative to (default nearest_frontier)")
@@ -64,7 +65,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         config = EvaluationConfig(env_id=args.env_id, env_overrides=env_overrides, max_steps=max_steps, workers=workers,
                                   out_dir=str(out), progress=not args.no_progress)
-        result = evaluate(args.policies, maps, args.starts if args.starts else "published", args.seeds, config)
+        policies = [PolicySpec(name, {"predictor": args.mapex_predictor}) if name == "mapex" and args.mapex_predictor else name
+                    for name in args.policies]
+        result = evaluate(policies, maps, args.starts if args.starts else "published", args.seeds, config)
     except SenseExpoError as exc:
         print(f"senseexpo-bench: {exc}", file=sys.stderr)
         return 2

@@ -32,6 +32,7 @@ from senseexpo_gym.evaluation.results import (
     TRACE_COLUMNS, EpisodeKey, EpisodeRecord, EvaluationResult, episode_path, fingerprint_of, load_episode, save_episode,
 )
 from senseexpo_gym.policies import POLICY_NAMES, ExplorationPolicy, make_policy
+from senseexpo_gym.predictors.registry import make_predictor
 
 
 @dataclass(frozen=True)
@@ -45,7 +46,11 @@ class MapSpec:
 
 @dataclass(frozen=True)
 class PolicySpec:
-    """A policy by registered name with config overrides, or built by ``factory(env)`` (top-level function for workers > 1)."""
+    """A policy by registered name with config overrides, or built by ``factory(env)`` (top-level function for workers > 1).
+
+    The override ``predictor`` (a registered predictor name or a checkpoint path) gives the policy
+    its own predictor instead of the env's, e.g. a LaMa checkpoint as MapEx's global predictor.
+    """
 
     name: str
     overrides: dict[str, Any] = field(default_factory=dict)
@@ -284,9 +289,12 @@ def _make_policy(spec: PolicySpec, env: gym.Env) -> ExplorationPolicy:
         return spec.factory(env)
     overrides = dict(spec.overrides)
     base = env.unwrapped
+    predictor = base.predictor
+    if "predictor" in overrides:  # a policy-specific predictor (e.g. MapEx's global predictor), by name or checkpoint path
+        predictor = make_predictor(overrides.pop("predictor"))
     if spec.name == "mapex":
         overrides.setdefault("window_cells", base.config.window_cells)
-    return make_policy(spec.name, predictor=base.predictor, **overrides)
+    return make_policy(spec.name, predictor=predictor, **overrides)
 
 
 def _record(trace: dict[str, list], info: dict[str, Any], wall_s: float) -> None:
