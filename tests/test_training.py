@@ -124,6 +124,16 @@ def test_training_lowers_the_loss_and_resumes_identically(tiny_dataset, tmp_path
         assert torch.equal(tensor, state_b["discriminator"][name]), name
 
 
+@pytest.mark.parametrize("arch, transformer, ffc", [
+    ("senseexpo-s", True, True), ("senseexpo-transformer-only-s", True, False),
+    ("senseexpo-ffc-only-s", False, True), ("senseexpo-backbone-s", False, False),
+])
+def test_ablation_variants_are_trainable_architectures(arch, transformer, ffc):
+    model = build_generator(arch, WINDOW_CELLS)
+    assert (model.config.use_transformer, model.config.use_ffc, model.config.size) == (transformer, ffc, "S")
+    assert model.config.window_cells == WINDOW_CELLS
+
+
 @pytest.mark.filterwarnings("ignore:training without the ResNetPL")
 def test_bad_inputs_raise_clear_errors(tiny_dataset, tmp_path):
     with pytest.raises(ConfigError, match="unknown architecture 'resnet-s'"):

@@ -73,7 +73,16 @@ from senseexpo_gym.predictors.resnet_pl import ResNetPerceptualLoss
 log = logging.getLogger(__name__)
 
 RESUME_SUFFIX = ".resume.pt"
-_ARCH_FAMILIES = {"senseexpo": ("senseexpo_net", SenseExpoNetConfig), "unet": ("unet", UNetConfig), "lama": ("lama", LamaConfig)}
+#: Family -> (network architecture, its config class, config overrides). The ``senseexpo-*-only`` and
+#: ``senseexpo-backbone`` families are the paper's ablation variants (Sec. IV-D) of SenseExpoNet.
+_ARCH_FAMILIES: dict[str, tuple[str, Any, dict[str, Any]]] = {
+    "senseexpo": ("senseexpo_net", SenseExpoNetConfig, {}),
+    "senseexpo-transformer-only": ("senseexpo_net", SenseExpoNetConfig, {"use_ffc": False}),
+    "senseexpo-ffc-only": ("senseexpo_net", SenseExpoNetConfig, {"use_transformer": False}),
+    "senseexpo-backbone": ("senseexpo_net", SenseExpoNetConfig, {"use_transformer": False, "use_ffc": False}),
+    "unet": ("unet", UNetConfig, {}),
+    "lama": ("lama", LamaConfig, {}),
+}
 _resnet_pl_warned = False
 
 
@@ -81,7 +90,8 @@ _resnet_pl_warned = False
 class TrainConfig:
     """One training run (every field is a CLI flag / config-file key of ``senseexpo-train``).
 
-    ``arch`` is ``<family>-<size>``: senseexpo-s|m|l, unet-s|m|l, lama-s|m|l. Training stops
+    ``arch`` is ``<family>-<size>``: senseexpo-s|m|l, unet-s|m|l, lama-s|m|l, and the ablation
+    variants senseexpo-transformer-only-*, senseexpo-ffc-only-*, senseexpo-backbone-*. Training stops
     after ``steps`` generator steps or ``time_budget_s`` seconds of training (cumulative over
     resumes), whichever comes first.
     """
@@ -132,21 +142,21 @@ class TrainConfig:
         return dataclasses.asdict(self)
 
 
-def parse_arch(arch: str) -> tuple[str, Any]:
-    """``"senseexpo-s"`` -> ``("senseexpo_net", SenseExpoNetConfig preset S)``; a clear error for unknown names."""
+def parse_arch(arch: str) -> tuple[str, Any, dict[str, Any]]:
+    """``"senseexpo-s"`` -> ``("senseexpo_net", SenseExpoNetConfig, config overrides)``; a clear error for unknown names."""
     family, _, size = str(arch).rpartition("-")
     if family not in _ARCH_FAMILIES or size.upper() not in _ARCH_FAMILIES[family][1].SIZE_PRESETS:
-        known = [f"{f}-{s.lower()}" for f, (_, cfg) in _ARCH_FAMILIES.items() for s in cfg.SIZE_PRESETS]
+        known = [f"{f}-{s.lower()}" for f, (_, cfg, _) in _ARCH_FAMILIES.items() for s in cfg.SIZE_PRESETS]
         raise ConfigError(f"unknown architecture {arch!r}; known: {', '.join(known)}")
-    arch_name, config_class = _ARCH_FAMILIES[family]
-    return arch_name, config_class
+    return _ARCH_FAMILIES[family]
 
 
 def build_generator(arch: str, window_cells: int) -> OccupancyNet:
     """The untrained predictor network named ``arch`` for windows of ``window_cells``."""
-    arch_name, config_class = parse_arch(arch)
+    arch_name, config_class, overrides = parse_arch(arch)
     size = arch.rpartition("-")[2].upper()
-    overrides = {"window_cells": window_cells} if "window_cells" in config_class.__dataclass_fields__ else {}
+    if "window_cells" in config_class.__dataclass_fields__:
+        overrides = overrides | {"window_cells": window_cells}
     return build_network(arch_name, config_class.for_size(size, **overrides))
 
 
