@@ -212,3 +212,13 @@ def test_a_policy_can_get_its_own_predictor_instead_of_the_envs():
         assert isinstance(own.predictors[0], UniformPredictor) and own.config.refresh_every_steps == 3
     finally:
         env.close()
+
+
+def test_cli_gives_mapex_the_shipped_lama_unless_told_otherwise(tmp_path):
+    from senseexpo_gym.evaluation.cli import main
+
+    common = ["--maps", "procedural:flat:1", "--policies", "mapex", "--max-steps", "3", "--no-progress"]
+    assert main([*common, "--out", str(tmp_path / "default")]) == 0
+    assert json.loads((tmp_path / "default" / "run.json").read_text())["policies"] == {"mapex": {"predictor": "lama-s"}}
+    assert main([*common, "--mapex-predictor", "env", "--out", str(tmp_path / "env")]) == 0
+    assert json.loads((tmp_path / "env" / "run.json").read_text())["policies"] == {"mapex": {}}

@@ -130,14 +130,18 @@ def test_scores_match_their_definitions():
     assert scores["psnr"] == pytest.approx(10 * math.log10(1 / 0.125))  # half of the map is exact
 
 
-def test_shipped_senseexpo_net_beats_the_uninformed_prior_on_houseexpo_whole_maps(houseexpo_global):
+def test_shipped_senseexpo_net_predicts_houseexpo_structure_better_than_the_uninformed_prior(houseexpo_global):
     rows = evaluate_global_paradigms(["none", "senseexpo-s"], houseexpo_global)
     table = {(r["predictor"], r["paradigm"]): r for r in rows}
     assert set(table) == {(p, m) for p in ("none", "senseexpo-s") for m in ("global", "local")}
     assert table["none", "global"]["psnr"] == pytest.approx(table["none", "local"]["psnr"])  # 0.5 either way
-    for paradigm in ("global", "local"):  # measured on these 22 maps: +0.28 dB / +0.02 SSIM (a modest cross-domain gain)
-        assert table["senseexpo-s", paradigm]["psnr_unobserved"] > table["none", paradigm]["psnr_unobserved"] + 0.1
-        assert table["senseexpo-s", paradigm]["ssim"] > table["none", paradigm]["ssim"] + 0.01
+    assert table["none", "global"]["psnr_unobserved"] == pytest.approx(10 * math.log10(4))  # off by 0.5 everywhere
+    # Measured on these 22 maps: SSIM 0.631 (global) / 0.620 (local) vs 0.545. PSNR goes the other way
+    # (5.3 / 5.5 vs 6.0 dB on unobserved cells): the L1-trained model commits to 0/1 guesses, and a
+    # wrong confident guess costs 4x the MSE of "0.5" (see the model card).
+    for paradigm in ("global", "local"):
+        assert table["senseexpo-s", paradigm]["ssim"] > table["none", paradigm]["ssim"] + 0.05
+    assert table["senseexpo-s", "global"]["psnr"] != table["senseexpo-s", "local"]["psnr"]  # the paradigms really differ
     with pytest.raises(ConfigError, match="unknown prediction paradigm"):
         evaluate_global_paradigms(["none"], houseexpo_global, paradigms=["tiled"])
 

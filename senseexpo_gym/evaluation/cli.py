@@ -27,6 +27,9 @@ from senseexpo_gym.policies import POLICY_NAMES
 QUICK_MAX_STEPS = 1000
 QUICK_WORKERS = 2
 QUICK_PREDICTOR = "smoothing"
+#: MapEx predicts the global map with LaMa: outside --quick its planner gets the shipped LaMa-S
+#: ("--mapex-predictor env" gives it the env's predictor instead).
+DEFAULT_MAPEX_PREDICTOR = "lama-s"
 
 
 def quick_maps() -> list:
@@ -43,7 +46,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--max-steps", type=int, default=QUICK_MAX_STEPS, help="time steps before an episode is truncated")
     parser.add_argument("--workers", type=int, default=None, help=f"parallel worker processes (default 1; {QUICK_WORKERS} with --quick)")
     parser.add_argument("--predictor", default=None, help="predictor name or checkpoint for the env (default: the env's)")
-    parser.add_argument("--mapex-predictor", default=None, help="predictor name or checkpoint for the MapEx-style planner's global prediction (default: the env's)")
+    parser.add_argument("--mapex-predictor", default=None,
+                        help=f"predictor name or checkpoint for the MapEx-style planner's global prediction (default {DEFAULT_MAPEX_PREDICTOR}; "
+                             "with --quick the env's); 'env' = the env's predictor")
     parser.add_argument("--env-id", default="SenseExpo-v0", help="registered env id")
     parser.add_argument("--out", default="senseexpo-bench-results", help="output folder (episodes/, CSV and markdown tables, figures)")
     parser.add_argument("--reference", default=None, help="policy the time ratios are relative to (default nearest_frontier)")
@@ -65,7 +70,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         config = EvaluationConfig(env_id=args.env_id, env_overrides=env_overrides, max_steps=max_steps, workers=workers,
                                   out_dir=str(out), progress=not args.no_progress)
-        policies = [PolicySpec(name, {"predictor": args.mapex_predictor}) if name == "mapex" and args.mapex_predictor else name
+        mapex_predictor = args.mapex_predictor or (None if quick else DEFAULT_MAPEX_PREDICTOR)
+        if mapex_predictor == "env":
+            mapex_predictor = None
+        policies = [PolicySpec(name, {"predictor": mapex_predictor}) if name == "mapex" and mapex_predictor else name
                     for name in args.policies]
         result = evaluate(policies, maps, args.starts if args.starts else "published", args.seeds, config)
     except SenseExpoError as exc:

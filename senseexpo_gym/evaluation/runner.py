@@ -232,6 +232,7 @@ def _write_manifest(out_dir: Path, config: EvaluationConfig, jobs: list[EpisodeJ
     write_json_atomic(out_dir / "run.json", {
         "schema_version": SCHEMA_VERSION,
         "config": json.loads(json.dumps(dataclasses.asdict(config), default=str)),
+        "policies": {j.policy.name: json.loads(json.dumps(j.policy.overrides, default=str)) for j in jobs},
         "episodes": [j.key.episode_id for j in jobs],
     })
 

@@ -1,4 +1,4 @@
-"""The shipped predictor checkpoints, registered by name: ``"senseexpo-s"`` (SenseExpoNet-S) and ``"unet-s"`` (U-Net-S).
+"""The shipped predictor checkpoints, registered by name: ``"senseexpo-s"`` (SenseExpoNet-S), ``"unet-s"`` (U-Net-S), ``"lama-s"`` (LaMa-S).
 
 The files live in the package (``senseexpo_gym/predictors/weights/``, see ``MODEL_CARD.md``
 there) and are found with :mod:`importlib.resources`, so they work offline on a fresh install.
@@ -23,6 +23,7 @@ WEIGHTS_FOLDER = "weights"
 PRETRAINED: dict[str, tuple[str, str]] = {
     "senseexpo-s": ("senseexpo_s.pt", "senseexpo_net"),
     "unet-s": ("unet_s.pt", "unet"),
+    "lama-s": ("lama_s.pt", "lama"),
 }
 
 
