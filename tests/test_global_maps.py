@@ -180,3 +180,12 @@ def test_foreign_or_damaged_whole_map_folders_are_named(houseexpo_global, tmp_pa
     (broken / first).write_bytes(b"truncated")
     with pytest.raises(MapFormatError, match=f"{first} cannot be read"):
         load_global_dataset(broken)
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"episodes_per_map": 0}, "episodes_per_map"), ({"stop_steps": 5}, "stop_steps"), ({"stop_steps": (10, 3)}, r"stop_steps\[1\]"),
+    ({"predict_every_steps": True}, "predict_every_steps"),
+])
+def test_bad_generation_arguments_name_the_field(kwargs, field, data_root, tmp_path):
+    with pytest.raises(ConfigError, match=field):
+        generate_global_dataset(list_collection("houseexpo", data_root)[:1], tmp_path, seed=0, **kwargs)

@@ -73,6 +73,21 @@ class DriverConfig:
                 raise ConfigError(f"DriverConfig.{name} must be an int >= 1, got {getattr(self, name)!r}")
 
 
+def require_int_at_least(name: str, value: object, minimum: int = 1) -> None:
+    """Raise a :class:`ConfigError` naming ``name`` unless ``value`` is an int (not a bool) >= ``minimum``."""
+    if not (isinstance(value, int) and not isinstance(value, bool) and value >= minimum):
+        raise ConfigError(f"{name} must be an int >= {minimum}, got {value!r}")
+
+
+def fresh_output_folder(out_dir: str | os.PathLike, stale_pattern: str) -> Path:
+    """Create ``out_dir`` if needed and delete the files of an earlier dataset there (``stale_pattern``, e.g. ``shard_*.npz``)."""
+    out = Path(out_dir).expanduser()
+    out.mkdir(parents=True, exist_ok=True)
+    for stale in out.glob(stale_pattern):
+        stale.unlink()
+    return out
+
+
 def default_dataset_dir(name: str) -> Path:
     """``$SENSEEXPO_DATASETS/<name>`` if that variable is set, else ``~/.cache/senseexpo_gym/datasets/<name>``."""
     base = os.environ.get(DATASETS_ENV_VAR)
@@ -225,16 +240,11 @@ def generate_dataset(
     maps = [Path(p) for p in maps]
     if not maps:
         raise ConfigError("generate_dataset needs at least one map path")
-    if not (isinstance(samples, int) and samples >= 1):
-        raise ConfigError(f"samples must be an int >= 1, got {samples!r}")
+    require_int_at_least("samples", samples)
     if not (isinstance(window_cells, int) and window_cells >= 16 and window_cells % 16 == 0):
         raise ConfigError(f"window_cells must be a multiple of 16 (>= 16), got {window_cells!r}")
-    if not (isinstance(shard_samples, int) and shard_samples >= 1):
-        raise ConfigError(f"shard_samples must be an int >= 1, got {shard_samples!r}")
-    out = Path(out_dir).expanduser()
-    out.mkdir(parents=True, exist_ok=True)
-    for stale in out.glob("shard_*.npz"):
-        stale.unlink()
+    require_int_at_least("shard_samples", shard_samples)
+    out = fresh_output_folder(out_dir, "shard_*.npz")
     rng = np.random.default_rng(seed)
     simulators: dict[int, FloorSimulator] = {}
     unusable: dict[str, str] = {}

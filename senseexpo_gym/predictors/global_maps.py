@@ -40,7 +40,16 @@ from senseexpo_gym.core.belief import encode_window_into, fuse_newest_prediction
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN
 from senseexpo_gym.errors import ConfigError, MapFormatError
 from senseexpo_gym.predictors.base import Predictor
-from senseexpo_gym.predictors.dataset import MANIFEST_NAME, RESOLUTION_M, DriverConfig, FloorSimulator, floor_name, read_manifest
+from senseexpo_gym.predictors.dataset import (
+    MANIFEST_NAME,
+    RESOLUTION_M,
+    DriverConfig,
+    FloorSimulator,
+    floor_name,
+    fresh_output_folder,
+    read_manifest,
+    require_int_at_least,
+)
 from senseexpo_gym.predictors.metrics import psnr, ssim
 
 GLOBAL_DATASET_FORMAT = "senseexpo_gym.global_map_dataset"
@@ -87,17 +96,15 @@ def generate_global_dataset(
     maps = [Path(p) for p in maps]
     if not maps:
         raise ConfigError("generate_global_dataset needs at least one map path")
-    if not (isinstance(episodes_per_map, int) and episodes_per_map >= 1):
-        raise ConfigError(f"episodes_per_map must be an int >= 1, got {episodes_per_map!r}")
-    low, high = stop_steps
-    if not (isinstance(low, int) and isinstance(high, int) and 1 <= low <= high):
-        raise ConfigError(f"stop_steps must be (low, high) ints with 1 <= low <= high, got {stop_steps!r}")
-    if not (isinstance(predict_every_steps, int) and predict_every_steps >= 1):
-        raise ConfigError(f"predict_every_steps must be an int >= 1, got {predict_every_steps!r}")
-    out = Path(out_dir).expanduser()
-    out.mkdir(parents=True, exist_ok=True)
-    for stale in out.glob("sample_*.npz"):
-        stale.unlink()
+    require_int_at_least("episodes_per_map", episodes_per_map)
+    require_int_at_least("predict_every_steps", predict_every_steps)
+    try:
+        low, high = stop_steps
+    except (TypeError, ValueError):
+        raise ConfigError(f"stop_steps must be a (low, high) pair of ints, got {stop_steps!r}") from None
+    require_int_at_least("stop_steps[0]", low)
+    require_int_at_least("stop_steps[1]", high, low)
+    out = fresh_output_folder(out_dir, "sample_*.npz")
     rng = np.random.default_rng(seed)
     driver = DriverConfig(max_steps_per_episode=high)
     records: list[dict[str, Any]] = []
