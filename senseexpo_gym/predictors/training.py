@@ -17,8 +17,8 @@
 * Optional, not in the paper: ``bce_weight * L_BCE``, pixel-wise binary cross-entropy on the
   logits over the whole window (default weight 0 = the paper's recipe). L1 alone converges to
   the per-cell *median* (a 0/1 map), while PSNR is an MSE score whose optimum is the per-cell
-  *mean*; with a short CPU budget the shipped S models were trained with ``bce_weight = 1``
-  (see the model card).
+  *mean*. The shipped S models use the paper's loss; the model card's ablation compares the
+  ``bce_weight = 1`` models shipped before them.
 
 Defaults (the paper gives no weights): w1 = 0.1, w2 = 30 (LaMa's ResNetPL weight),
 w3 = 1; Adam (beta1 0.5, beta2 0.999), generator lr 1e-3, discriminator lr 2e-4.
