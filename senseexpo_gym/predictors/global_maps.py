@@ -139,7 +139,8 @@ def generate_global_dataset(
             records.append({"file": file, "map": floor_name(path), "shape": list(observed.shape), "stop_step": stop_step,
                             "predictions": len(poses), "observed_free_fraction": round(float((observed == FREE).sum()) / free_truth, 4)})
     if not records:
-        raise MapFormatError(f"no usable map among {len(maps)}: " + "; ".join(f"{k}: {v}" for k, v in list(unusable.items())[:3]))
+        raise MapFormatError(f"no whole-map sample from {len(maps)} map(s): {fully_observed} episode(s) saw the whole map, "
+                             f"{len(unusable)} map(s) unusable" + "".join(f"; {k}: {v}" for k, v in list(unusable.items())[:3]))
     manifest = {
         "format": GLOBAL_DATASET_FORMAT, "format_version": GLOBAL_DATASET_FORMAT_VERSION, "split": split, "seed": int(seed),
         "samples": len(records), "resolution_m": RESOLUTION_M, "label": "1 = ground truth not free, 0 = free",
