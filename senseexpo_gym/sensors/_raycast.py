@@ -86,6 +86,16 @@ def _is_replay_end(height, width, r, c, target_r, target_c):
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def _axis_start(position, cell, direction):
+    """Amanatides-Woo set-up along one axis: (cell step, ray parameter t of the first cell boundary, t per cell)."""
+    if direction > 0.0:
+        return 1, (cell + 1 - position) / direction, 1.0 / direction
+    if direction < 0.0:
+        return -1, (position - cell) / -direction, -1.0 / direction
+    return 0, math.inf, math.inf
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def _trace_beam(blocking, height, width, row0, col0, d_row, d_col, max_t, target_r, target_c,
                 observed, new_cells, n_new):
     """Walk one beam of unit direction (d_row, d_col); returns (range_cells, hit, end_row, end_col, n_new).
@@ -104,30 +114,8 @@ def _trace_beam(blocking, height, width, row0, col0, d_row, d_col, max_t, target
     if r < 0 or r >= height or c < 0 or c >= width:
         return 0.0, True, r, c, n_new  # the sensor sits off the map: blocked at once
     padded_width = width + 2
-    if d_col > 0.0:
-        step_c = 1
-        t_next_c = (c + 1 - col0) / d_col
-        t_delta_c = 1.0 / d_col
-    elif d_col < 0.0:
-        step_c = -1
-        t_next_c = (col0 - c) / -d_col
-        t_delta_c = -1.0 / d_col
-    else:
-        step_c = 0
-        t_next_c = math.inf
-        t_delta_c = math.inf
-    if d_row > 0.0:
-        step_r = 1
-        t_next_r = (r + 1 - row0) / d_row
-        t_delta_r = 1.0 / d_row
-    elif d_row < 0.0:
-        step_r = -1
-        t_next_r = (row0 - r) / -d_row
-        t_delta_r = -1.0 / d_row
-    else:
-        step_r = 0
-        t_next_r = math.inf
-        t_delta_r = math.inf
+    step_c, t_next_c, t_delta_c = _axis_start(col0, c, d_col)
+    step_r, t_next_r, t_delta_r = _axis_start(row0, r, d_row)
     p = (r + 1) * padded_width + c + 1  # flat index in the padded blocking mask
     o = r * width + c  # flat index in the belief maps
     p_step_r = step_r * padded_width
