@@ -349,15 +349,22 @@ def test_ten_thousand_random_goal_steps_stay_clear_reach_what_is_reachable_and_r
     assert total_unreachable >= 3  # goals in rooms the inflated map does not connect were tried too
 
 
-def test_the_same_goal_sent_every_step_keeps_the_path(floors):
-    grid = floors["50052748"]
+def navigator_with_far_goal(grid: OccupancyGrid, every: int) -> tuple[Navigator, np.ndarray, np.ndarray]:
+    """A navigator reset on a clear start of a fully known ``grid``, and the farthest point (of every ``every``-th clear
+    point) the robot can reach from there."""
     navigator = make_navigator(grid)
     belief = known_belief(grid)
     starts = free_cells_with_clearance(grid, 0.5)
     navigator.reset(tuple(starts[0]), belief)
     labels = passable_components(navigator.costmap)
     start_label = labels[grid.cell_of(*starts[0])]
-    far = max((c for c in starts[::50] if labels[grid.cell_of(*c)] == start_label), key=lambda c: math.dist(c, starts[0]))
+    far = max((c for c in starts[::every] if labels[grid.cell_of(*c)] == start_label), key=lambda c: math.dist(c, starts[0]))
+    return navigator, belief, far
+
+
+def test_the_same_goal_sent_every_step_keeps_the_path(floors):
+    grid = floors["50052748"]
+    navigator, belief, far = navigator_with_far_goal(grid, every=50)
     for _ in range(400):
         navigator.set_goal(far)
         result = navigator.step(belief, None)
@@ -373,13 +380,7 @@ def test_the_same_goal_sent_every_step_keeps_the_path(floors):
 
 def test_replans_only_when_a_belief_change_blocks_the_remaining_path(floors):
     grid = floors["50015847"]
-    navigator = make_navigator(grid)
-    belief = known_belief(grid)
-    starts = free_cells_with_clearance(grid, 0.5)
-    navigator.reset(tuple(starts[0]), belief)
-    labels = passable_components(navigator.costmap)
-    start_label = labels[grid.cell_of(*starts[0])]
-    far = max((c for c in starts[::20] if labels[grid.cell_of(*c)] == start_label), key=lambda c: math.dist(c, starts[0]))
+    navigator, belief, far = navigator_with_far_goal(grid, every=20)
     navigator.set_goal(far)
     first = navigator.step(belief, None)
     assert first.replanned and navigator.replan_count == 1
