@@ -84,10 +84,16 @@ def bench_moves(grid, rng: np.random.Generator) -> None:
     )
 
 
-def bench_costmap(grid, rng: np.random.Generator) -> None:
+def _known_floor_costmap(grid) -> tuple[np.ndarray, InflatedCostMap]:
+    """A fully known belief of ``grid`` (free / occupied) and its cost map for a 0.2 m robot."""
     belief = np.where(grid.cells == FREE, FREE, OCCUPIED).astype(np.uint8)
     costmap = InflatedCostMap(grid.shape, grid.resolution_m, 0.2)
     costmap.full_update(belief)
+    return belief, costmap
+
+
+def bench_costmap(grid, rng: np.random.Generator) -> None:
+    belief, costmap = _known_floor_costmap(grid)
     height, width = grid.shape
     windows = [(r, r + 84, c, c + 84) for r, c in zip(rng.integers(0, height - 84, 200), rng.integers(0, width - 84, 200))]
     start = time.perf_counter()
@@ -102,9 +108,7 @@ def bench_costmap(grid, rng: np.random.Generator) -> None:
 
 
 def bench_planning(grid, rng: np.random.Generator) -> None:
-    belief = np.where(grid.cells == FREE, FREE, OCCUPIED).astype(np.uint8)
-    costmap = InflatedCostMap(grid.shape, grid.resolution_m, 0.2)
-    costmap.full_update(belief)
+    belief, costmap = _known_floor_costmap(grid)
     passable = np.argwhere(np.isfinite(costmap.weights))
     astar_ms, smooth_ms, lengths, smoothed = [], [], [], []
     pairs = []
