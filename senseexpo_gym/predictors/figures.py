@@ -90,7 +90,7 @@ def window_figure_rows(specs: Sequence[str], data_dir: str | os.PathLike, sample
 
 def global_figure_rows(specs: Sequence[str], data_dir: str | os.PathLike, paradigms: Sequence[str], samples: int = 4) -> list[dict[str, np.ndarray]]:
     """Figure rows for a whole-map dataset: observed map, ground truth, each predictor under each paradigm."""
-    from senseexpo_gym.predictors.global_maps import load_global_dataset, predict_global, predict_local
+    from senseexpo_gym.predictors.global_maps import load_global_dataset, predict_whole_map, predictor_window_cells
     from senseexpo_gym.predictors.registry import make_predictor
 
     all_samples = load_global_dataset(data_dir)
@@ -98,9 +98,8 @@ def global_figure_rows(specs: Sequence[str], data_dir: str | os.PathLike, paradi
     rows = [{"observed": s.observed, "ground truth": s.label} for s in chosen]
     for spec in specs:
         predictor = make_predictor(spec)
-        window_cells = int(getattr(getattr(getattr(predictor, "model", None), "config", None), "window_cells", 256))
+        window_cells = predictor_window_cells(predictor)
         for paradigm in paradigms:
             for row, sample in zip(rows, chosen, strict=True):
-                row[f"{spec} ({paradigm})"] = (predict_global(predictor, sample.observed) if paradigm == "global"
-                                               else predict_local(predictor, sample.observed, sample.poses_rc, window_cells))
+                row[f"{spec} ({paradigm})"] = predict_whole_map(predictor, sample, paradigm, window_cells)
     return rows

@@ -222,6 +222,20 @@ def predict_local(predictor: Predictor, observed: np.ndarray, poses_rc: np.ndarr
     return predicted
 
 
+def predictor_window_cells(predictor: Predictor, default: int = 256) -> int:
+    """The window side a torch predictor was built for (its model config's ``window_cells``), else ``default``."""
+    return int(getattr(getattr(getattr(predictor, "model", None), "config", None), "window_cells", default))
+
+
+def predict_whole_map(predictor: Predictor, sample: GlobalSample, paradigm: str, window_cells: int | None = None) -> np.ndarray:
+    """The whole predicted map of ``sample`` under ``paradigm`` ("global" or "local"; local windows of ``window_cells``)."""
+    if paradigm == "global":
+        return predict_global(predictor, sample.observed)
+    if paradigm == "local":
+        return predict_local(predictor, sample.observed, sample.poses_rc, window_cells or predictor_window_cells(predictor))
+    raise ConfigError(f"unknown prediction paradigm {paradigm!r}; known: {', '.join(PARADIGMS)}")
+
+
 def score_global_prediction(predicted: np.ndarray, sample: GlobalSample) -> dict[str, float]:
     """PSNR / SSIM of a whole predicted map against the ground truth, and PSNR over the unobserved cells only."""
     label = sample.label.astype(np.float64)
@@ -251,15 +265,11 @@ def evaluate_global_paradigms(
     for spec in specs:
         predictor = make_predictor(spec)
         model = getattr(predictor, "model", None)
-        window_cells = int(getattr(getattr(model, "config", None), "window_cells", 256))
+        window_cells = predictor_window_cells(predictor)
         for paradigm in paradigms:
             scores = []
             for sample in tqdm(samples, desc=f"{spec} {paradigm}", unit="map", disable=not progress, dynamic_ncols=True):
-                if paradigm == "global":
-                    predicted = predict_global(predictor, sample.observed)
-                else:
-                    predicted = predict_local(predictor, sample.observed, sample.poses_rc, window_cells)
-                scores.append(score_global_prediction(predicted, sample))
+                scores.append(score_global_prediction(predict_whole_map(predictor, sample, paradigm, window_cells), sample))
             finite = [s["psnr_unobserved"] for s in scores if math.isfinite(s["psnr_unobserved"])]
             rows.append({
                 "predictor": spec, "paradigm": paradigm, "params": count_parameters(model) if model is not None else 0,
