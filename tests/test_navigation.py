@@ -21,6 +21,7 @@ from senseexpo_gym.robot import (
     plan_path,
     smooth_path,
 )
+from senseexpo_gym.robot.costmap import CONTACT_MARGIN_M
 from senseexpo_gym.robot.path_planner import path_length_cells
 
 FLOORS = ("50052748", "50010535_PLAN1", "50015847")
@@ -110,10 +111,10 @@ def test_inflation_keeps_the_robot_disk_off_every_observed_obstacle(floors, radi
     centres = np.stack(grid.cell_to_world(rows + 0.5, cols + 0.5), axis=1)
     belief_grid = OccupancyGrid(belief, grid.resolution_m, grid.origin_m)
     assert disk_clearance_m(belief_grid, centres, centres).min() >= radius_m
-    # ... and the inflation is not wider than needed: an impassable free cell's disk clears walls by less than a cell
+    # ... and the inflation is exactly the radius: an impassable free cell's disk comes within the contact margin of a wall
     rows, cols = np.nonzero(np.isinf(costmap.weights) & (belief == FREE))
     centres = np.stack(grid.cell_to_world(rows + 0.5, cols + 0.5), axis=1)
-    assert disk_clearance_m(belief_grid, centres, centres).max() < radius_m + grid.resolution_m
+    assert disk_clearance_m(belief_grid, centres, centres).max() < radius_m + CONTACT_MARGIN_M + 1e-9
     # doorways stay open for MapEx's 0.2 m robot (a 0.25 m one already gets shut out of many rooms at 0.1 m cells)
     if radius_m == RADIUS_M:
         labels = passable_components(costmap)
@@ -465,7 +466,8 @@ def test_a_robot_starting_in_the_inflated_zone_plans_its_way_out(floors):
     navigator.costmap.full_update(belief)
     # poses off the cell centres whose disk fits (exact) but whose cell is impassable by the inflation
     rng = np.random.default_rng(9)
-    candidates = free_cells_with_clearance(grid, 0.0) + rng.uniform(-0.05, 0.05, size=(1, 2))
+    centres = free_cells_with_clearance(grid, 0.0)
+    candidates = centres + rng.uniform(-0.05, 0.05, size=centres.shape)  # anywhere in the cell: few fit beside a wall
     fits = disk_clearance_m(grid, candidates, candidates) >= RADIUS_M
     cells = np.array([grid.cell_of(x, y) for x, y in candidates[fits]])
     inflated = candidates[fits][np.isinf(navigator.costmap.weights[cells[:, 0], cells[:, 1]])]
@@ -485,8 +487,9 @@ def test_a_robot_starting_in_the_inflated_zone_plans_its_way_out(floors):
                 break
         assert result.goal_reached or result.goal_unreachable
         reached += result.goal_reached
-        a, b = trace_pieces(recorder.traces)
-        assert disk_clearance_m(grid, a, b).min() >= RADIUS_M
+        if recorder.traces:  # a start in a pocket no passable cell joins (a 0.4 m corridor) never moves
+            a, b = trace_pieces(recorder.traces)
+            assert disk_clearance_m(grid, a, b).min() >= RADIUS_M
         navigator.body.move_toward = recorder._move  # unwrap before the next reset
     assert reached >= 5  # most escape the inflation (some start in rooms the main component does not reach)
 

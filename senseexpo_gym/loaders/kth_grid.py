@@ -27,6 +27,21 @@ Choices made here:
 * Coverage region: free cells inside a room (``valid_space > 0``) that are 4-connected
   through free cells, at the loaded resolution, to one of the floor's start poses (the
   union over its poses; the largest free component when the floor has none).
+* Halving to 0.1 m (``downsample="keep-openings"``, the default). MapEx's occupancy-wins
+  min-pool makes a 0.1 m cell occupied when any of its four pixels is, so a wall face
+  that is jagged by one pixel grows into the opening on both sides: on 50010536_PLAN3 a
+  door 9-11 px (0.45-0.55 m) wide becomes 4 cells (0.4 m), and a 0.2 m robot, which
+  needs 5 cells, can no longer leave the start room. Here a 2 x 2 block is occupied when
+  two or more of its pixels are; a block with a single occupied pixel (and three free ones)
+  is free when that pixel is a one-pixel bump on a wall face, i.e. 4-adjacent to an
+  occupied pixel of a block with two or more, and occupied otherwise (a lone pixel, a
+  one-pixel diagonal wall). Then, until none is left, such a freed block is made occupied
+  again wherever it and a 4-neighbouring non-occupied cell share no pair of 4-adjacent
+  non-occupied pixels across their common edge. So walls never open up: two cells that are
+  4-connected through non-occupied cells at 0.1 m have 4-connected non-occupied pixels at
+  0.05 m, every pixel of a free cell but the dropped bump is free, and a wall face moves by
+  at most one pixel (0.05 m) into the wall. ``downsample="occupancy-wins"`` gives MapEx's
+  grid; other resolutions always use occupancy-wins (:meth:`OccupancyGrid.resampled`).
 """
 
 from __future__ import annotations
@@ -38,7 +53,7 @@ import cv2
 import numpy as np
 
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose, components_containing
-from senseexpo_gym.errors import MapFormatError, MapNotFoundError, StartPoseError
+from senseexpo_gym.errors import ConfigError, MapFormatError, MapNotFoundError, StartPoseError
 from senseexpo_gym.loaders._raster import require_positive_m
 
 SOURCE = "kth-grid"
@@ -47,6 +62,7 @@ MAPEX_RESOLUTION_M = 0.1  # MapEx's planning grid: the native grid halved
 MAPEX_PAD_CELLS = 500  # MapEx pads its planning grid by this many cells on every side
 SEAM_WIDTH_CELLS = 3  # outside-room cells this close (native cells) to a room are seams, not exterior
 START_POSES_FILENAME = "start_poses.txt"
+DOWNSAMPLE_RULES = ("keep-openings", "occupancy-wins")
 _OCC_FILENAME = "occ_map.npy"
 _VALID_FILENAME = "valid_space.npy"
 _OCCUPIED_VALUE = 0
@@ -149,13 +165,67 @@ def _resolve_floor_dir(path: str | Path) -> Path:
     raise MapFormatError(f"{path}: expected a KTH grid floor folder or its {_OCC_FILENAME}")
 
 
-def load_kth_grid(path: str | Path, resolution_m: float = 0.1, start_poses_file: str | Path | None = None) -> OccupancyGrid:
+def halve_keeping_openings(cells: np.ndarray) -> np.ndarray:
+    """Halve an even-sized grid of cell codes: occupied when 2+ of a block's 4 pixels are, or 1 that is no wall-face bump.
+
+    See the module docstring ("Halving to 0.1 m"). Unknown beats free as in the
+    occupancy-wins rule, and a block holding an unknown pixel keeps occupancy-wins.
+    """
+    height, width = cells.shape
+    if height % 2 or width % 2:
+        raise MapFormatError(f"halve_keeping_openings needs an even-sized grid, got {cells.shape}")
+    blocks = cells.reshape(height // 2, 2, width // 2, 2)
+    occupied_px = cells == OCCUPIED
+    occupied_count = occupied_px.reshape(height // 2, 2, width // 2, 2).sum(axis=(1, 3))
+    has_unknown = (blocks == UNKNOWN).any(axis=(1, 3))
+    solid = occupied_count >= 2
+    # a pixel 4-adjacent to an occupied pixel of a solid block (its own block has one pixel: the neighbour is in another)
+    solid_px = np.repeat(np.repeat(solid, 2, axis=0), 2, axis=1) & occupied_px
+    padded = np.pad(solid_px, 1)
+    next_to_solid = padded[:-2, 1:-1] | padded[2:, 1:-1] | padded[1:-1, :-2] | padded[1:-1, 2:]
+    bump_px = occupied_px & next_to_solid
+    dropped = (occupied_count == 1) & ~has_unknown & bump_px.reshape(height // 2, 2, width // 2, 2).any(axis=(1, 3))
+    out = np.where(occupied_count > 0, OCCUPIED, np.where(has_unknown, UNKNOWN, FREE)).astype(np.uint8)
+    open_px = ~occupied_px
+    # across each coarse edge: is there a pair of 4-adjacent non-occupied pixels?
+    vertical_pair = open_px[1:-1:2, :] & open_px[2::2, :]
+    down_ok = vertical_pair.reshape(height // 2 - 1, width // 2, 2).any(axis=2)  # edge between block rows i and i+1
+    horizontal_pair = open_px[:, 1::2][:, :-1] & open_px[:, 2::2]
+    right_ok = horizontal_pair.reshape(height // 2, 2, width // 2 - 1).any(axis=1)  # edge between block cols j and j+1
+    while True:
+        coarse_open = np.where(dropped, True, out != OCCUPIED)
+        bad = np.zeros_like(dropped)
+        if down_ok.size:
+            broken = coarse_open[:-1] & coarse_open[1:] & ~down_ok
+            bad[:-1] |= broken & dropped[:-1]
+            bad[1:] |= broken & dropped[1:]
+        if right_ok.size:
+            broken = coarse_open[:, :-1] & coarse_open[:, 1:] & ~right_ok
+            bad[:, :-1] |= broken & dropped[:, :-1]
+            bad[:, 1:] |= broken & dropped[:, 1:]
+        if not bad.any():
+            break
+        dropped &= ~bad
+    out[dropped] = FREE
+    return out
+
+
+def load_kth_grid(
+    path: str | Path,
+    resolution_m: float = 0.1,
+    start_poses_file: str | Path | None = None,
+    downsample: str = "keep-openings",
+) -> OccupancyGrid:
     """Load a MapEx KTH floor (folder or its ``occ_map.npy``) at ``resolution_m``; see the module docstring.
 
     ``start_poses_file`` defaults to ``start_poses.txt`` next to the floor folder, when it
     exists. Every start pose must land on a free cell at the loaded resolution.
+    ``downsample`` picks the rule for halving to 0.1 m: ``"keep-openings"`` (default) or
+    MapEx's ``"occupancy-wins"``; other resolutions always use occupancy-wins.
     """
     resolution_m = require_positive_m(resolution_m, "resolution_m", path)
+    if downsample not in DOWNSAMPLE_RULES:
+        raise ConfigError(f"{path}: downsample must be one of {DOWNSAMPLE_RULES}, got {downsample!r}")
     floor_dir = _resolve_floor_dir(path)
     name = floor_dir.name
     free, rooms = _read_floor_arrays(floor_dir)
@@ -186,6 +256,10 @@ def load_kth_grid(path: str | Path, resolution_m: float = 0.1, start_poses_file:
         start_poses=tuple(poses),
     )
     grid = native.resampled(resolution_m)
+    if downsample == "keep-openings" and abs(resolution_m - 2 * NATIVE_RESOLUTION_M) < 1e-12:
+        halved = halve_keeping_openings(native.cells)
+        in_rooms = native.coverage.reshape(halved.shape[0], 2, halved.shape[1], 2).any(axis=(1, 3))
+        grid = grid.with_updates(cells=halved, coverage=in_rooms & (halved == FREE))
     for pose in grid.start_poses:
         try:
             grid.validate_pose(pose)

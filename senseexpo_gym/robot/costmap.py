@@ -1,33 +1,44 @@
-"""The A* weight map of the robot's belief, inflated by the robot's radius and updated incrementally.
+"""The A* weight map of the robot's belief, inflated by exactly the robot's radius and updated incrementally.
 
 From an observed belief map (uint8 codes FREE / UNKNOWN / OCCUPIED, see ``core/grid.py``)
 it keeps two float32 arrays of the map's shape:
 
-* ``clearance_cells``: Euclidean distance from each cell centre to the nearest observed
-  OCCUPIED cell centre (the outside of the map counts as occupied), capped at
-  ``clearance_cap_cells``; computed with OpenCV's exact distance transform.
+* ``clearance_cells``: the exact Euclidean distance from each cell *centre* to the nearest
+  observed OCCUPIED cell *square* (the outside of the map counts as occupied, so a border
+  cell's centre is half a cell from it), capped at ``clearance_cap_cells``. On the cell
+  lattice the offset to a square is ``f(dr), f(dc)`` with ``f(0) = 0`` and ``f(k) = |k| - 1/2``,
+  so the squared distance is separable: two passes of a min-plus filter over the
+  ``search_cells`` nearest rows and columns compute it exactly (every term is a multiple of
+  1/4, exact in float32), and obstacles farther away cannot come within the cap.
 * ``weights``: the A* cost of entering each cell (pyastar2d convention: >= 1, ``np.inf`` =
   impassable). A cell is impassable when its clearance is below ``inflation_cells`` =
-  ``robot_radius / resolution + sqrt(2) / 2``: then a disk of the robot's radius centred on
-  the cell could overlap the nearest obstacle cell (half a cell diagonal is the furthest a
-  cell square reaches from its centre), so a robot on a passable cell centre never touches
-  an observed obstacle. Unknown cells cost ``1 + unknown_cost``; a soft cost
-  ``soft_cost * (1 - (clearance - inflation) / soft_range)`` is added within
-  ``soft_range_m`` of the inflated zone.
+  ``(robot_radius + CONTACT_MARGIN_M) / resolution``: a disk of the robot's radius centred on
+  a passable cell centre never overlaps an observed obstacle square, and nothing more is
+  taken away, so the disk passes every opening its cell centres fit through. With a radius
+  of a whole number ``n`` of cells a straight doorway of ``2n + 1`` free cells is passable
+  and one of ``2n`` is not (no cell centre lies more than ``n`` cells from both jambs).
+  ``CONTACT_MARGIN_M`` (0.1 mm) keeps a robot that drives to a cell centre off the exact
+  contact distance, where the body's sweeps (``SKIN_M``) would stop it. Unknown cells cost
+  ``1 + unknown_cost``; a soft cost ``soft_cost * (1 - (clearance - inflation) / soft_range)``
+  is added within ``soft_range_m`` of the inflated zone.
+
+(Earlier versions ran the clearance from cell centre to obstacle cell *centre* with an
+inflation of ``radius / resolution + sqrt(2) / 2``; for a radius of a whole number of cells
+that marks exactly the same cells impassable, for other radii it shut doorways up to two
+cells wider than the robot. ``benchmarks/reachability.py`` compares the two.)
 
 ``shortcut_clearance_cells`` (``inflation_cells + 1``) is the clearance a straight
 shortcut of ``path_planner.smooth_path`` needs on every cell it crosses, so that the whole
 segment keeps the robot's radius from observed obstacles.
 
-:meth:`InflatedCostMap.update` recomputes only the changed window expanded by the cap, and
-gives bit-for-bit the result of :meth:`InflatedCostMap.full_update`.
+:meth:`InflatedCostMap.update` recomputes only the changed window expanded by the search
+reach, and gives bit-for-bit the result of :meth:`InflatedCostMap.full_update`.
 """
 
 from __future__ import annotations
 
 import math
 
-import cv2
 import numpy as np
 
 from senseexpo_gym.core.grid import OCCUPIED, UNKNOWN, CellWindow
@@ -36,8 +47,16 @@ from senseexpo_gym.errors import ConfigError, MapContentError
 SHORTCUT_EXTRA_CLEARANCE_CELLS = 1.0
 """Clearance above ``inflation_cells`` that a straight shortcut needs on every sampled cell.
 
-``path_planner.smooth_path`` needs ``robot_radius_cells + sqrt(2) + 1/4`` =
-``inflation_cells + sqrt(2)/2 + 1/4`` (about ``inflation_cells + 0.957``); 1.0 covers it.
+``path_planner.smooth_path`` needs ``robot_radius_cells + sqrt(2)/2 + 1/4`` (about
+``inflation_cells + 0.957``) of centre-to-square clearance; 1.0 covers it.
+"""
+
+CONTACT_MARGIN_M = 1e-4
+"""Clearance beyond the robot's radius that a passable cell centre needs (0.1 mm).
+
+Far above the body's sweep skin (``body.SKIN_M``, 1 um) and float32 rounding, far below any
+distance between cell centres: a cell centre at exactly the radius from a wall (the disk
+touching it) is not a place the body can drive to, so it is impassable.
 """
 
 """A half-open cell window ``(row_start, row_stop, col_start, col_stop)``, like ``cells[r0:r1, c0:c1]``."""
@@ -73,11 +92,15 @@ class InflatedCostMap:
         self.soft_cost = float(soft_cost)
         self.soft_range_m = float(soft_range_m)
         self.robot_radius_cells = self.robot_radius_m / self.resolution_m
-        self.inflation_cells = self.robot_radius_cells + math.sqrt(2.0) / 2.0
+        self.inflation_cells = (self.robot_radius_m + CONTACT_MARGIN_M) / self.resolution_m
         soft_range_cells = self.soft_range_m / self.resolution_m if self.soft_cost > 0 else 0.0
         self.shortcut_clearance_cells = self.inflation_cells + SHORTCUT_EXTRA_CLEARANCE_CELLS
         self.clearance_cap_cells = self.inflation_cells + max(SHORTCUT_EXTRA_CLEARANCE_CELLS, soft_range_cells)
-        self._margin_cells = int(math.ceil(self.clearance_cap_cells))
+        # a square more than k rows (or columns) away is at least k + 1/2 >= the cap from a centre
+        self.search_cells = max(1, int(math.ceil(self.clearance_cap_cells - 0.5)))
+        self._margin_cells = self.search_cells
+        reach = np.arange(self.search_cells + 1, dtype=np.float32)
+        self._square_offsets_sq = np.where(reach > 0, (reach - np.float32(0.5)) ** 2, np.float32(0.0)).astype(np.float32)
         self.clearance_cells = np.zeros(self.shape, dtype=np.float32)
         self.weights = np.full(self.shape, np.inf, dtype=np.float32)
 
@@ -85,8 +108,7 @@ class InflatedCostMap:
     def full_update(self, observed: np.ndarray) -> None:
         """Recompute every cell from the belief map (the baseline the incremental update must equal)."""
         observed = self._check_observed(observed)
-        whole_map = CellWindow(0, self.shape[0], 0, self.shape[1])
-        self._recompute(observed, whole_map, whole_map)
+        self._recompute(observed, CellWindow(0, self.shape[0], 0, self.shape[1]))
 
     def update(self, observed: np.ndarray, window: CellWindow | None) -> CellWindow | None:
         """Recompute the cells a change inside ``window`` can affect; returns that (clipped) region, or None when empty."""
@@ -98,20 +120,23 @@ class InflatedCostMap:
             return None
         changed = CellWindow(r0, r1, c0, c1)
         out = self._clip(changed, self._margin_cells)
-        read = self._clip(changed, 2 * self._margin_cells)
-        self._recompute(observed, out, read)
+        self._recompute(observed, out)
         return out
 
-    def _recompute(self, observed: np.ndarray, out: CellWindow, read: CellWindow) -> None:
-        """Distance transform on ``read`` (padded with occupied cells where it touches the map border), weights on ``out``."""
+    def _recompute(self, observed: np.ndarray, out: CellWindow) -> None:
+        """Clearances and weights on ``out`` from the obstacles within ``search_cells`` of it (the outside of the map occupied).
+
+        Each cell's value depends only on the cells within ``search_cells`` rows and columns,
+        read the same way whatever the window: an update equals the full recompute bit for bit.
+        """
+        k = self.search_cells
         height, width = self.shape
-        free = (observed[read[0] : read[1], read[2] : read[3]] != OCCUPIED).astype(np.uint8)
-        pad = (int(read[0] == 0), int(read[1] == height), int(read[2] == 0), int(read[3] == width))
-        free = np.pad(free, ((pad[0], pad[1]), (pad[2], pad[3])), constant_values=0)
-        distance = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-        rows = slice(out[0] - read[0] + pad[0], out[1] - read[0] + pad[0])
-        cols = slice(out[2] - read[2] + pad[2], out[3] - read[2] + pad[2])
-        clearance = np.minimum(distance[rows, cols], np.float32(self.clearance_cap_cells))
+        # the read window grown to out +- k everywhere, outside the map counted occupied
+        r0, r1, c0, c1 = out[0] - k, out[1] + k, out[2] - k, out[3] + k
+        occupied = np.ones((r1 - r0, c1 - c0), dtype=bool)
+        sr0, sr1, sc0, sc1 = max(r0, 0), min(r1, height), max(c0, 0), min(c1, width)
+        occupied[sr0 - r0 : sr1 - r0, sc0 - c0 : sc1 - c0] = observed[sr0:sr1, sc0:sc1] == OCCUPIED
+        clearance = _square_clearance(occupied, k, self._square_offsets_sq, np.float32(self.clearance_cap_cells))
         self.clearance_cells[out[0] : out[1], out[2] : out[3]] = clearance
         unknown = observed[out[0] : out[1], out[2] : out[3]] == UNKNOWN
         self.weights[out[0] : out[1], out[2] : out[3]] = self._weights_from(clearance, unknown)
@@ -132,10 +157,14 @@ class InflatedCostMap:
     def escape_mask(self) -> np.ndarray:
         """Cells that are impassable only because of the inflation margin (the robot's centre can physically be there).
 
-        A robot that starts (or was pushed) inside the inflated zone may plan its way out
-        through these cells; see ``path_planner.plan_path(escape_mask=...)``.
+        These are the impassable cells whose centre is at least ``radius - sqrt(2)/2`` from every
+        observed obstacle square: only they hold points where the disk fits (a point of a cell
+        lies within half a diagonal of its centre). A robot that starts (or was pushed) inside
+        the inflated zone may plan its way out through these cells; see
+        ``path_planner.plan_path(escape_mask=...)``.
         """
-        return np.isinf(self.weights) & (self.clearance_cells >= np.float32(self.robot_radius_cells))
+        reach = np.float32(self.robot_radius_cells - math.sqrt(2.0) / 2.0)
+        return np.isinf(self.weights) & (self.clearance_cells > 0) & (self.clearance_cells >= reach)
 
     # ------------------------------------------------------------------ helpers
     def _check_observed(self, observed: np.ndarray) -> np.ndarray:
@@ -153,6 +182,27 @@ class InflatedCostMap:
             raise MapContentError(f"a changed window must be (row_start, row_stop, col_start, col_stop), got {window!r}") from None
         height, width = self.shape
         return CellWindow(max(r0 - margin, 0), min(r1 + margin, height), max(c0 - margin, 0), min(c1 + margin, width))
+
+
+def _square_clearance(occupied: np.ndarray, reach: int, offsets_sq: np.ndarray, cap: np.float32) -> np.ndarray:
+    """Distance from each inner cell centre of ``occupied`` (``reach`` cells in from each side) to the nearest True square, capped.
+
+    ``offsets_sq[k]`` is ``f(k)**2`` (``f(0) = 0``, ``f(k) = k - 1/2``): the squared distance
+    along one axis from a centre to a square ``k`` cells away. Two min-plus passes (columns,
+    then rows) give ``min f(dr)**2 + f(dc)**2`` over the squares within ``reach`` cells.
+    """
+    k = reach
+    height, width = occupied.shape[0] - 2 * k, occupied.shape[1] - 2 * k
+    source = np.where(occupied, np.float32(0.0), np.float32(np.inf))
+    along_rows = source[:, k : k + width].copy()
+    for step in range(1, k + 1):
+        np.minimum(along_rows, source[:, k + step : k + step + width] + offsets_sq[step], out=along_rows)
+        np.minimum(along_rows, source[:, k - step : k - step + width] + offsets_sq[step], out=along_rows)
+    squared = along_rows[k : k + height].copy()
+    for step in range(1, k + 1):
+        np.minimum(squared, along_rows[k + step : k + step + height] + offsets_sq[step], out=squared)
+        np.minimum(squared, along_rows[k - step : k - step + height] + offsets_sq[step], out=squared)
+    return np.minimum(np.sqrt(squared), cap).astype(np.float32, copy=False)
 
 
 def _check_number(name: str, value: float, positive: bool = False) -> None:

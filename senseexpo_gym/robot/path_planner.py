@@ -78,11 +78,12 @@ def smooth_path(
     centres (spaced at most half a cell) lies on a cell with ``clearance_cells >=
     min_clearance_cells`` and a weight at most ``weight_tolerance`` above the dearest cell of
     the path section it replaces (so a shortcut never cuts through unknown space the path
-    avoided; pass the cost map's soft cost as tolerance so that it may). Pass
-    ``min_clearance_cells >= robot_radius_cells + sqrt(2) + 1/4`` (the cost map's
+    avoided; pass the cost map's soft cost as tolerance so that it may). ``clearance_cells``
+    runs from cell centres to obstacle cell squares (the cost map's); pass
+    ``min_clearance_cells >= robot_radius_cells + sqrt(2)/2 + 1/4`` (the cost map's
     ``shortcut_clearance_cells`` is): every point of the line is then at least the robot's
     radius from every obstacle cell (half a cell diagonal between a sample and its cell
-    centre, another for the obstacle cell's extent, a quarter cell for the sample spacing).
+    centre, a quarter cell for the sample spacing).
     """
     path_rc = np.asarray(path_rc, dtype=np.int64)
     count = len(path_rc)
