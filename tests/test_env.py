@@ -137,11 +137,14 @@ def test_incremental_metrics_equal_full_recount():
         if terminated or truncated:
             break
     inner = env.unwrapped
-    full = metrics_from_maps(inner.grid, inner._belief.observed, inner._belief.predicted)
+    full = metrics_from_maps(inner.grid, inner._belief.observed, inner._belief.predicted)  # the whole-map reference
     assert info["coverage"] == pytest.approx(full.coverage, abs=1e-12)
-    assert info["predicted_coverage"] == pytest.approx(full.predicted_coverage, abs=1e-12)
+    assert info["map_coverage"] == pytest.approx(full.map_coverage, abs=1e-12)
+    assert info["map_accuracy"] == pytest.approx(full.map_accuracy, abs=1e-12)
+    assert info["correct_map_coverage"] == pytest.approx(full.correct_map_coverage, abs=1e-12)
     assert info["prediction_accuracy"] == pytest.approx(full.prediction_accuracy, abs=1e-12)
     assert info["occupied_iou"] == pytest.approx(full.occupied_iou, abs=1e-12)
+    assert 0.0 <= info["occupied_iou"] <= 1.0
     recount = np.count_nonzero((inner._belief.observed != UNKNOWN) & inner.grid.coverage) / inner.grid.coverage.sum()
     assert info["coverage"] == pytest.approx(recount, abs=1e-12)
     assert 0 < info["coverage"] < 1

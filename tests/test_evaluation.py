@@ -16,51 +16,81 @@ from senseexpo_gym.evaluation import (
     EpisodeKey, EpisodeRecord, EvaluationConfig, EvaluationResult, PolicySpec, collection_maps, evaluate,
     procedural_maps,
 )
+from senseexpo_gym.errors import ConfigError
 from senseexpo_gym.evaluation.results import TRACE_COLUMNS, load_episode, save_episode, summarise
+from senseexpo_gym.metrics import METRIC_NAMES
 from senseexpo_gym.policies import POLICY_NAMES, NearestFrontierPolicy
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
-def trace_of(coverage, accuracy=None):
+def trace_of(coverage, accuracy=None, map_coverage=None):
     n = len(coverage)
+    map_coverage = list(map_coverage or coverage)
+    accuracy = list(accuracy or [0.9] * n)
     return {
-        "T": list(range(n)), "coverage": list(coverage), "predicted_coverage": list(coverage),
-        "prediction_accuracy": list(accuracy or [0.9] * n), "occupied_iou": [0.5] * n,
+        "T": list(range(n)), "coverage": list(coverage), "map_coverage": map_coverage, "map_accuracy": accuracy,
+        "correct_map_coverage": [m * a for m, a in zip(map_coverage, accuracy)],
+        "prediction_accuracy": accuracy, "occupied_iou": [0.5] * n,
         "path_length_m": [0.3 * t for t in range(n)], "step_wall_s": [0.01] * n,
     }
 
 
 # ---------------------------------------------------------------------- schema and tables (no env)
 def test_summary_time_to_coverage_and_held_auc():
-    trace = trace_of([0.1, 0.4, 0.55, 0.65, 0.92])
+    trace = trace_of([0.1, 0.4, 0.55, 0.65, 0.92], accuracy=[1.0, 1.0, 0.9, 0.8, 0.75], map_coverage=[0.3, 0.6, 0.8, 0.9, 1.0])
     s = summarise(trace, max_steps=9)
     assert s.time_to_coverage == {"0.5": 2, "0.6": 3, "0.7": 4, "0.8": 4, "0.9": 4}
+    assert s.time_to_map_coverage == {"0.5": 1, "0.6": 1, "0.7": 2, "0.8": 2, "0.9": 3}
     assert s.steps == 4 and s.final_coverage == 0.92
-    # mean over T = 0..9 with 0.92 held for T = 5..9
+    assert s.final_map_coverage == 1.0 and s.final_map_accuracy == 0.75 and s.final_correct_map_coverage == 0.75
+    assert s.final_prediction_accuracy == 0.75 and s.final_occupied_iou == 0.5
+    # mean over T = 0..9 with the last value held for T = 5..9
     assert s.coverage_auc == pytest.approx((0.1 + 0.4 + 0.55 + 0.65 + 0.92 + 5 * 0.92) / 10)
-    assert summarise(trace_of([0.1, 0.2]), 5).time_to_coverage["0.5"] is None
+    assert s.map_coverage_auc == pytest.approx((0.3 + 0.6 + 0.8 + 0.9 + 1.0 + 5 * 1.0) / 10)
+    short = summarise(trace_of([0.1, 0.2]), 5)
+    assert short.time_to_coverage["0.5"] is None and short.time_to_map_coverage["0.5"] is None
 
 
 def test_ratio_table_pairs_episodes():
-    def record(policy, seed, coverage):
-        return EpisodeRecord(EpisodeKey(policy, "m", "d", 0, seed), "fp", "exploration_complete", 20, trace_of(coverage))
+    def record(policy, seed, coverage, map_coverage=None, termination="exploration_complete"):
+        return EpisodeRecord(EpisodeKey(policy, "m", "d", 0, seed), "fp", termination, 20, trace_of(coverage, map_coverage=map_coverage))
 
     fast = [0.0, 0.3, 0.6, 0.95]  # reaches 50 % at T=2
     slow = [0.0, 0.1, 0.2, 0.3, 0.55, 0.95]  # reaches 50 % at T=4
-    result = EvaluationResult([record("nearest_frontier", 0, slow), record("nearest_frontier", 1, slow),
-                               record("senseexpo_frontier", 0, fast), record("senseexpo_frontier", 1, slow)])
-    rows = {(r["policy"], r["coverage"]): r for r in result.ratio_table()}
-    ours = rows[("senseexpo_frontier", 0.5)]
+    predicted = [0.0, 0.5, 0.7, 0.95]  # map coverage: reaches 50 % at T=1
+    result = EvaluationResult([record("nearest_frontier", 0, slow), record("nearest_frontier", 1, slow, termination="max_steps"),
+                               record("senseexpo_frontier", 0, fast, predicted), record("senseexpo_frontier", 1, slow, termination="policy_done")])
+    table = result.ratio_table()
+    assert {r["measure"] for r in table} == {"observed_coverage", "map_coverage"}
+    rows = {(r["measure"], r["policy"], r["coverage"]): r for r in table}
+    ours = rows[("observed_coverage", "senseexpo_frontier", 0.5)]
     assert ours["reference"] == "nearest_frontier" and ours["paired_episodes"] == 2
     assert ours["time_ratio"] == pytest.approx((2 + 4) / (4 + 4))
+    assert ours["mean_paired_ratio"] == pytest.approx((2 / 4 + 4 / 4) / 2)
     assert ours["reduction_pct"] == pytest.approx(25.0)
-    assert rows[("nearest_frontier", 0.5)]["time_ratio"] == pytest.approx(1.0)
-    assert rows[("senseexpo_frontier", 0.6)]["time_ratio"] == pytest.approx((2 + 5) / (5 + 5))
+    assert rows[("observed_coverage", "nearest_frontier", 0.5)]["time_ratio"] == pytest.approx(1.0)
+    assert rows[("observed_coverage", "senseexpo_frontier", 0.6)]["time_ratio"] == pytest.approx((2 + 5) / (5 + 5))
+    # map coverage: seed 0 reaches 50 % at T=1 (the reference's map coverage = its observed coverage, T=4)
+    ours_map = rows[("map_coverage", "senseexpo_frontier", 0.5)]
+    assert ours_map["paired_episodes"] == 2 and ours_map["time_ratio"] == pytest.approx((1 + 4) / (4 + 4))
+    assert ours_map["mean_T"] == pytest.approx((1 + 4) / 2)
     never = [0.0, 0.1]
     result = EvaluationResult([record("a", 0, never), record("b", 0, fast)])
-    row = {(r["policy"], r["coverage"]): r for r in result.ratio_table("a")}[("b", 0.5)]
+    row = {(r["measure"], r["policy"], r["coverage"]): r for r in result.ratio_table("a")}[("observed_coverage", "b", 0.5)]
     assert row["paired_episodes"] == 0 and math.isnan(row["time_ratio"])
+
+
+def test_termination_counts_per_policy():
+    def record(policy, seed, termination):
+        return EpisodeRecord(EpisodeKey(policy, "m", "d", 0, seed), "fp", termination, 20, trace_of([0.0, 0.5]))
+
+    result = EvaluationResult([record("a", 0, "exploration_complete"), record("a", 1, "max_steps"), record("a", 2, "max_steps"),
+                               record("b", 0, "policy_done"), record("b", 1, "error")])
+    rows = {r["policy"]: r for r in result.termination_table()}
+    assert rows["a"] == {"dataset": "d", "policy": "a", "episodes": 3, "exploration_complete": 1, "coverage_target": 0,
+                         "policy_done": 0, "max_steps": 2, "error": 0}
+    assert rows["b"]["policy_done"] == 1 and rows["b"]["error"] == 1 and rows["b"]["episodes"] == 2
 
 
 def test_episode_files_round_trip_and_reject_other_schemas(tmp_path):
@@ -71,9 +101,13 @@ def test_episode_files_round_trip_and_reject_other_schemas(tmp_path):
     loaded = load_episode(path)
     assert loaded.key == record.key and loaded.trace == record.trace and loaded.summary == record.summary
     data = json.loads(path.read_text())
-    data["schema_version"] = 999
+    data["schema_version"] = 1  # an episode file of the previous schema
     path.write_text(json.dumps(data))
     assert load_episode(path) is None
+    with pytest.raises(ConfigError, match="schema_version 1, this library reads 2"):
+        EpisodeRecord.from_json(data, str(path))
+    with pytest.raises(ConfigError, match="schema_version 1"):
+        EvaluationResult.load(tmp_path)
     path.write_text("{ half a file")
     assert load_episode(path) is None
 
@@ -98,6 +132,9 @@ def test_every_policy_explores_a_small_procedural_floor_and_stops_by_itself():
         assert e.termination in ("exploration_complete", "coverage_target", "policy_done"), (e.key.policy, e.termination, e.error)
         assert e.summary.final_coverage >= 0.95, (e.key.policy, e.summary.final_coverage)
         assert e.summary.steps < 600
+        for column in METRIC_NAMES:
+            assert all(0.0 <= v <= 1.0 for v in e.trace[column]), (e.key.policy, column)
+        assert all(m >= c for m, c in zip(e.trace["map_coverage"], e.trace["coverage"])), e.key.policy
 
 
 @pytest.mark.slow
@@ -194,10 +231,22 @@ def test_cli_quick_style_run_writes_tables_and_figures(tmp_path):
     assert status == 0
     for name in ("summaries.csv", "traces.csv", "time_to_coverage.csv", "time_to_coverage.md", "curves_procedural-flat.png", "run.json"):
         assert (out / name).is_file(), name
-    header = (out / "time_to_coverage.md").read_text().splitlines()[0]
+    for name in ("terminations.csv",):
+        assert (out / name).is_file(), name
+    table = (out / "time_to_coverage.md").read_text().splitlines()
+    header = next(line for line in table if line.startswith("| dataset | coverage measure"))
     assert "T ratio vs reference" in header
+    assert any(line.startswith("| procedural-flat | observed | 50 % |") for line in table)
+    assert any(line.startswith("| procedural-flat | map | 50 % |") for line in table)
+    assert any(line.startswith("| dataset | policy | episodes | exploration_complete") for line in table)
     summaries = (out / "summaries.csv").read_text().splitlines()
-    assert len(summaries) == 3 and "T_to_50pct" in summaries[0]
+    assert len(summaries) == 3
+    columns = summaries[0].split(",")
+    for column in ("T_to_50pct_observed", "T_to_50pct_map", "final_coverage", "final_map_coverage", "final_map_accuracy",
+                   "final_correct_map_coverage", "final_prediction_accuracy", "final_occupied_iou"):
+        assert column in columns, column
+    traces = (out / "traces.csv").read_text().splitlines()[0].split(",")
+    assert all(c in traces for c in TRACE_COLUMNS)
     assert main(["--maps", "no-such-map-anywhere", "--out", str(out)]) == 2
 
 
@@ -219,6 +268,6 @@ def test_cli_gives_mapex_the_shipped_lama_unless_told_otherwise(tmp_path):
 
     common = ["--maps", "procedural:flat:1", "--policies", "mapex", "--max-steps", "3", "--no-progress"]
     assert main([*common, "--out", str(tmp_path / "default")]) == 0
-    assert json.loads((tmp_path / "default" / "run.json").read_text())["policies"] == {"mapex": {"predictor": "lama-s"}}
+    assert json.loads((tmp_path / "default" / "run.json").read_text())["policies"] == {"mapex": {"predictor": "lama-s", "uncertainty": "bernoulli"}}
     assert main([*common, "--mapex-predictor", "env", "--out", str(tmp_path / "env")]) == 0
-    assert json.loads((tmp_path / "env" / "run.json").read_text())["policies"] == {"mapex": {}}
+    assert json.loads((tmp_path / "env" / "run.json").read_text())["policies"] == {"mapex": {"uncertainty": "mc_dropout"}}  # the env's SenseExpoNet-S

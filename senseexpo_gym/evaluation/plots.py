@@ -1,6 +1,8 @@
-"""Figures of an evaluation (matplotlib, Agg backend): coverage and prediction accuracy against T per policy.
+"""Figures of an evaluation (matplotlib, Agg backend): both coverage measures and the accuracies against T per policy.
 
-One figure per dataset, two panels (coverage, prediction accuracy). Each policy's line is the
+One figure per dataset, four panels (:data:`PANELS`; measures as defined in :mod:`senseexpo_gym.metrics`):
+observed coverage; map coverage (solid) with correct map coverage (dashed); map accuracy; and
+prediction accuracy over the evaluation region (walls included). Each policy's line is the
 mean over its episodes (maps x starts x seeds) and the band spans the 25th-75th percentiles.
 An episode that ended before the longest one keeps its last value (exploration finished:
 nothing more gets covered), the same convention as the summary's coverage AUC.
@@ -16,7 +18,13 @@ import numpy as np
 from senseexpo_gym.atomic import atomic_write
 from senseexpo_gym.evaluation.results import EvaluationResult
 
-PANELS = (("coverage", "observed coverage"), ("prediction_accuracy", "prediction accuracy"))
+#: (y-axis label, trace columns): the first column is drawn solid with a 25-75 % band, a second one dashed.
+PANELS = (
+    ("observed coverage", ("coverage",)),
+    ("map coverage (solid), correct map coverage (dashed)", ("map_coverage", "correct_map_coverage")),
+    ("map accuracy (certain coverage-region cells)", ("map_accuracy",)),
+    ("prediction accuracy (evaluation region, walls incl.)", ("prediction_accuracy",)),
+)
 
 
 def held_curves(result: EvaluationResult, dataset: str, policy: str, column: str) -> np.ndarray:
@@ -36,27 +44,32 @@ def held_curves(result: EvaluationResult, dataset: str, policy: str, column: str
 
 
 def plot_dataset(result: EvaluationResult, dataset: str, path: str | os.PathLike) -> Path:
-    """Write the coverage / accuracy figure of one dataset to ``path`` (PNG)."""
+    """Write the coverage / accuracy figure (:data:`PANELS`) of one dataset to ``path`` (PNG)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(PANELS), figsize=(6 * len(PANELS), 4.2), constrained_layout=True)
-    for ax, (column, label) in zip(np.atleast_1d(axes), PANELS):
+    rows = (len(PANELS) + 1) // 2
+    fig, axes = plt.subplots(rows, 2, figsize=(12, 4.2 * rows), constrained_layout=True, squeeze=False)
+    for ax, (label, columns) in zip(np.ravel(axes), PANELS):
         for policy in result.policies():
-            curves = held_curves(result, dataset, policy, column)
+            curves = held_curves(result, dataset, policy, columns[0])
             if curves.size == 0:
                 continue
             t = np.arange(curves.shape[1])
             line, = ax.plot(t, curves.mean(axis=0), label=f"{policy} (n={curves.shape[0]})")
             lo, hi = np.percentile(curves, [25, 75], axis=0)
             ax.fill_between(t, lo, hi, color=line.get_color(), alpha=0.12, linewidth=0)
+            for column in columns[1:]:
+                ax.plot(t, held_curves(result, dataset, policy, column).mean(axis=0), color=line.get_color(), linestyle="--")
         ax.set_xlabel("time step T")
         ax.set_ylabel(label)
         ax.set_ylim(0.0, 1.02)
         ax.grid(alpha=0.3)
         ax.legend(loc="lower right", fontsize=8)
+    for ax in np.ravel(axes)[len(PANELS):]:
+        ax.axis("off")
     fig.suptitle(f"{dataset}: mean over maps, starts and seeds (band: 25-75 %)")
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)

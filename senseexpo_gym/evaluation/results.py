@@ -1,21 +1,28 @@
 """The evaluation result schema: one JSON file per finished episode, tidy rows, summaries and the ratio table.
 
-Schema (``SCHEMA_VERSION`` = 1), one file ``<out>/episodes/<episode_id>.json`` per episode::
+Schema (``SCHEMA_VERSION`` = 2), one file ``<out>/episodes/<episode_id>.json`` per episode::
 
     {
-      "schema_version": 1,
+      "schema_version": 2,
       "key": {"policy": str, "map": str, "dataset": str, "start": int | null, "seed": int},
       "fingerprint": str,          # hash of everything that defines the episode (resume check)
       "termination": str,          # one of TERMINATIONS
       "error": str | null,         # "ExceptionType: message" when termination == "error"
       "max_steps": int,
       "trace": {                   # column-oriented, one entry per time step T = 0 .. steps
-        "T": [int], "coverage": [float], "predicted_coverage": [float],
+        "T": [int],
+        "coverage": [float],       # observed coverage; the measures are those of senseexpo_gym.metrics
+        "map_coverage": [float], "map_accuracy": [float], "correct_map_coverage": [float],
         "prediction_accuracy": [float], "occupied_iou": [float], "path_length_m": [float],
         "step_wall_s": [float]     # wall-clock seconds of the step (policy act + env step; T=0: reset)
       },
       "summary": {...}             # see EpisodeSummary
     }
+
+Version 2 (schema 1 had ``predicted_coverage``, now ``map_coverage``) adds map accuracy, correct
+map coverage and the time to each map-coverage threshold; files of another version are refused
+with a clear error (:meth:`EpisodeRecord.from_json`, :meth:`EvaluationResult.load`) and rerun by
+:func:`~senseexpo_gym.evaluation.runner.evaluate`.
 
 Terminations: ``exploration_complete`` (the env found no reachable frontier), ``coverage_target``
 (the env's coverage target was reached), ``policy_done`` (the policy found no goal left),
@@ -26,6 +33,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import io
 import json
 import math
 import os
@@ -33,13 +41,22 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
-from senseexpo_gym.atomic import atomic_write_bytes
+from senseexpo_gym.atomic import atomic_write, atomic_write_bytes
 from senseexpo_gym.errors import ConfigError
+from senseexpo_gym.metrics import METRIC_NAMES
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 TERMINATIONS = ("exploration_complete", "coverage_target", "policy_done", "max_steps", "error")
 COVERAGE_THRESHOLDS = (0.5, 0.6, 0.7, 0.8, 0.9)
-TRACE_COLUMNS = ("T", "coverage", "predicted_coverage", "prediction_accuracy", "occupied_iou", "path_length_m", "step_wall_s")
+#: Per-step trace columns: T, every measure of :mod:`senseexpo_gym.metrics`, distance and wall-clock.
+TRACE_COLUMNS = ("T", *METRIC_NAMES, "path_length_m", "step_wall_s")
+#: The two coverage measures time-to-coverage is reported for: label -> (trace column, EpisodeSummary field).
+COVERAGE_MEASURES = {
+    "observed_coverage": ("coverage", "time_to_coverage"),
+    "map_coverage": ("map_coverage", "time_to_map_coverage"),
+}
+#: Short suffix of each measure in the flattened summary columns (``T_to_50pct_observed`` ...).
+MEASURE_SUFFIX = {"observed_coverage": "observed", "map_coverage": "map"}
 EPISODES_FOLDER = "episodes"
 
 
@@ -63,25 +80,32 @@ class EpisodeKey:
 
 @dataclass(frozen=True)
 class EpisodeSummary:
-    """Per-episode figures (coverage fractions in [0, 1], T in env steps).
+    """Per-episode figures (fractions in [0, 1] as defined in :mod:`senseexpo_gym.metrics`, T in env steps).
 
     Attributes:
         steps: the last time step T of the episode.
-        time_to_coverage: threshold (as a string, "0.5" ...) -> first T with coverage >= it, None if never.
-        final_coverage / final_predicted_coverage / final_accuracy / final_occupied_iou: values at the last step.
-        coverage_auc: mean coverage over T = 0 .. max_steps, the last value held after an early end
-            (so episodes that finish early are not penalised and all share the same horizon).
+        time_to_coverage: threshold (as a string, "0.5" ...) -> first T with *observed* coverage >= it, None if never.
+        time_to_map_coverage: the same for *map* coverage (observed or predicted certain).
+        final_coverage / final_map_coverage / final_map_accuracy / final_correct_map_coverage /
+            final_prediction_accuracy / final_occupied_iou: the measures at the last step.
+        coverage_auc / map_coverage_auc: mean observed / map coverage over T = 0 .. max_steps, the last
+            value held after an early end (so episodes that finish early are not penalised and all
+            share the same horizon).
         path_length_m: distance driven. wall_s: wall-clock of the whole episode.
         mean_step_wall_s: mean wall-clock per step (policy act + env step).
     """
 
     steps: int
     time_to_coverage: dict[str, int | None]
+    time_to_map_coverage: dict[str, int | None]
     final_coverage: float
-    final_predicted_coverage: float
-    final_accuracy: float
+    final_map_coverage: float
+    final_map_accuracy: float
+    final_correct_map_coverage: float
+    final_prediction_accuracy: float
     final_occupied_iou: float
     coverage_auc: float
+    map_coverage_auc: float
     path_length_m: float
     wall_s: float
     mean_step_wall_s: float
@@ -120,7 +144,8 @@ class EpisodeRecord:
     @classmethod
     def from_json(cls, data: dict[str, Any], where: str = "episode file") -> "EpisodeRecord":
         if data.get("schema_version") != SCHEMA_VERSION:
-            raise ConfigError(f"{where}: schema_version {data.get('schema_version')!r}, this library reads {SCHEMA_VERSION}")
+            raise ConfigError(f"{where}: schema_version {data.get('schema_version')!r}, this library reads {SCHEMA_VERSION} "
+                              "(see the senseexpo_gym.evaluation.results docstring); rerun the evaluation to regenerate it")
         try:
             return cls(
                 key=EpisodeKey(**data["key"]),
@@ -137,23 +162,31 @@ class EpisodeRecord:
 
 def summarise(trace: dict[str, list], max_steps: int, thresholds: Sequence[float] = COVERAGE_THRESHOLDS) -> EpisodeSummary:
     """The :class:`EpisodeSummary` of a trace (see its attributes for the definitions)."""
-    steps, coverage = trace["T"], trace["coverage"]
+    steps = trace["T"]
     if not steps:
-        return EpisodeSummary(0, {str(t): None for t in thresholds}, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    time_to = {}
-    for threshold in thresholds:
-        time_to[str(threshold)] = next((int(t) for t, c in zip(steps, coverage) if c >= threshold), None)
+        never = {str(t): None for t in thresholds}
+        return EpisodeSummary(0, never, dict(never), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     horizon = max(int(max_steps), int(steps[-1]))
-    held = coverage[-1] * (horizon - int(steps[-1]))
+
+    def time_to(values: list) -> dict[str, int | None]:
+        return {str(th): next((int(t) for t, v in zip(steps, values) if v >= th), None) for th in thresholds}
+
+    def held_mean(values: list) -> float:
+        return float((sum(values) + values[-1] * (horizon - int(steps[-1]))) / (horizon + 1))
+
     wall = trace["step_wall_s"]
     return EpisodeSummary(
         steps=int(steps[-1]),
-        time_to_coverage=time_to,
-        final_coverage=float(coverage[-1]),
-        final_predicted_coverage=float(trace["predicted_coverage"][-1]),
-        final_accuracy=float(trace["prediction_accuracy"][-1]),
+        time_to_coverage=time_to(trace["coverage"]),
+        time_to_map_coverage=time_to(trace["map_coverage"]),
+        final_coverage=float(trace["coverage"][-1]),
+        final_map_coverage=float(trace["map_coverage"][-1]),
+        final_map_accuracy=float(trace["map_accuracy"][-1]),
+        final_correct_map_coverage=float(trace["correct_map_coverage"][-1]),
+        final_prediction_accuracy=float(trace["prediction_accuracy"][-1]),
         final_occupied_iou=float(trace["occupied_iou"][-1]),
-        coverage_auc=float((sum(coverage) + held) / (horizon + 1)),
+        coverage_auc=held_mean(trace["coverage"]),
+        map_coverage_auc=held_mean(trace["map_coverage"]),
         path_length_m=float(trace["path_length_m"][-1]),
         wall_s=float(sum(wall)),
         mean_step_wall_s=float(sum(wall[1:]) / max(len(wall) - 1, 1)),
@@ -200,9 +233,22 @@ class EvaluationResult:
 
     @classmethod
     def load(cls, out_dir: str | os.PathLike) -> "EvaluationResult":
-        """Every readable episode file under ``<out_dir>/episodes`` (sorted by episode id)."""
+        """Every readable episode file under ``<out_dir>/episodes`` (sorted by episode id).
+
+        Raises :class:`ConfigError` when a file holds another schema version (an older run: its
+        tables would silently lose episodes otherwise); unreadable files are skipped.
+        """
         folder = Path(out_dir) / EPISODES_FOLDER
-        records = [load_episode(p) for p in sorted(folder.glob("*.json"))] if folder.is_dir() else []
+        records = []
+        for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
+            try:
+                with open(path) as f:
+                    data = json.load(f)
+            except (OSError, json.JSONDecodeError):
+                continue
+            if isinstance(data, dict) and data.get("schema_version") != SCHEMA_VERSION:
+                EpisodeRecord.from_json(data, str(path))  # raises the schema error
+            records.append(load_episode(path))
         return cls([r for r in records if r is not None])
 
     def policies(self) -> list[str]:
@@ -221,29 +267,41 @@ class EvaluationResult:
         return rows
 
     def summary_rows(self) -> list[dict[str, Any]]:
-        """One row per episode: key columns, termination, error and the flattened summary."""
+        """One row per episode: key columns, termination, error and the flattened summary.
+
+        Time to coverage becomes ``T_to_<pct>pct_observed`` (observed coverage) and
+        ``T_to_<pct>pct_map`` (map coverage) columns, empty when never reached.
+        """
         rows = []
         for e in self.episodes:
             summary = asdict(e.summary)
-            time_to = summary.pop("time_to_coverage")
+            times = {measure: summary.pop(field_name) for measure, (_, field_name) in COVERAGE_MEASURES.items()}
             row = {**asdict(e.key), "termination": e.termination, "error": e.error or "", **summary}
-            row.update({f"T_to_{int(round(float(t) * 100))}pct": v for t, v in time_to.items()})
+            for measure, time_to in times.items():
+                row.update({f"T_to_{int(round(float(t) * 100))}pct_{MEASURE_SUFFIX[measure]}": v for t, v in time_to.items()})
             rows.append(row)
         return rows
 
     def write_csv(self, out_dir: str | os.PathLike) -> tuple[Path, Path]:
-        """``traces.csv`` and ``summaries.csv`` in ``out_dir``."""
+        """``traces.csv`` and ``summaries.csv`` in ``out_dir`` (each written atomically)."""
         out = Path(out_dir)
         return _write_rows(out / "traces.csv", self.trace_rows()), _write_rows(out / "summaries.csv", self.summary_rows())
 
-    def ratio_table(self, reference: str | None = None, thresholds: Sequence[float] = COVERAGE_THRESHOLDS) -> list[dict[str, Any]]:
-        """Per dataset, threshold and policy: episodes that reached it, mean T, and the paired time ratio vs ``reference``.
+    def ratio_table(self, reference: str | None = None, thresholds: Sequence[float] = COVERAGE_THRESHOLDS,
+                    measures: Sequence[str] = tuple(COVERAGE_MEASURES)) -> list[dict[str, Any]]:
+        """Per dataset, coverage measure, threshold and policy: episodes that reached it, mean T, and the paired time ratio.
 
-        The ratio is mean T(policy) / mean T(reference) over the episodes (same map, start and
-        seed) where both reached the threshold; ``reduction_pct`` = 100 * (1 - ratio), the
-        paper's "x % less time". ``reference`` defaults to ``nearest_frontier`` when present,
-        else the first policy.
+        ``measure`` is ``"observed_coverage"`` or ``"map_coverage"`` (:data:`COVERAGE_MEASURES`);
+        ``coverage`` is the threshold. ``time_ratio`` is mean T(policy) / mean T(reference) over the
+        episodes (same map, start and seed) where both reached the threshold; ``mean_paired_ratio``
+        is the mean over those episodes of T(policy) / T(reference) (episodes where the reference
+        took 0 steps are left out of it), so one long episode cannot dominate; ``reduction_pct`` =
+        100 * (1 - time_ratio), the paper's "x % less time". ``reference`` defaults to
+        ``nearest_frontier`` when present, else the first policy.
         """
+        unknown = [m for m in measures if m not in COVERAGE_MEASURES]
+        if unknown:
+            raise ConfigError(f"ratio_table: unknown coverage measures {unknown}; known: {list(COVERAGE_MEASURES)}")
         policies = self.policies()
         if not policies:
             return []
@@ -252,39 +310,76 @@ class EvaluationResult:
         rows = []
         for dataset in self.datasets():
             by_policy = {p: {(e.key.map, e.key.start, e.key.seed): e for e in self.episodes if e.key.dataset == dataset and e.key.policy == p} for p in policies}
-            for threshold in thresholds:
-                t_key = str(threshold)
-                for policy in policies:
-                    mine = by_policy[policy]
-                    reached = [e.summary.time_to_coverage.get(t_key) for e in mine.values()]
-                    reached = [t for t in reached if t is not None]
-                    paired = [(e.summary.time_to_coverage.get(t_key), by_policy[reference][k].summary.time_to_coverage.get(t_key))
-                              for k, e in mine.items() if k in by_policy.get(reference, {})]
-                    paired = [(a, b) for a, b in paired if a is not None and b is not None]
-                    ratio = (sum(a for a, _ in paired) / sum(b for _, b in paired)) if paired and sum(b for _, b in paired) > 0 else math.nan
-                    rows.append({
-                        "dataset": dataset, "coverage": threshold, "policy": policy, "reference": reference,
-                        "reached": len(reached), "episodes": len(mine),
-                        "mean_T": (sum(reached) / len(reached)) if reached else math.nan,
-                        "paired_episodes": len(paired), "time_ratio": ratio,
-                        "reduction_pct": 100.0 * (1.0 - ratio) if not math.isnan(ratio) else math.nan,
-                    })
+            for measure in measures:
+                field_name = COVERAGE_MEASURES[measure][1]
+
+                def time_of(e: EpisodeRecord, t_key: str) -> int | None:
+                    return getattr(e.summary, field_name).get(t_key)
+
+                for threshold in thresholds:
+                    t_key = str(threshold)
+                    for policy in policies:
+                        mine = by_policy[policy]
+                        reached = [time_of(e, t_key) for e in mine.values()]
+                        reached = [t for t in reached if t is not None]
+                        paired = [(time_of(e, t_key), time_of(by_policy[reference][k], t_key))
+                                  for k, e in mine.items() if k in by_policy.get(reference, {})]
+                        paired = [(a, b) for a, b in paired if a is not None and b is not None]
+                        ratio = (sum(a for a, _ in paired) / sum(b for _, b in paired)) if paired and sum(b for _, b in paired) > 0 else math.nan
+                        per_episode = [a / b for a, b in paired if b > 0]
+                        rows.append({
+                            "dataset": dataset, "measure": measure, "coverage": threshold, "policy": policy, "reference": reference,
+                            "reached": len(reached), "episodes": len(mine),
+                            "mean_T": (sum(reached) / len(reached)) if reached else math.nan,
+                            "paired_episodes": len(paired), "time_ratio": ratio,
+                            "mean_paired_ratio": sum(per_episode) / len(per_episode) if per_episode else math.nan,
+                            "reduction_pct": 100.0 * (1.0 - ratio) if not math.isnan(ratio) else math.nan,
+                        })
+        return rows
+
+    def termination_table(self) -> list[dict[str, Any]]:
+        """Per dataset and policy: how many episodes ended for each reason of :data:`TERMINATIONS`."""
+        rows = []
+        for dataset in self.datasets():
+            for policy in self.policies():
+                mine = [e for e in self.episodes if e.key.dataset == dataset and e.key.policy == policy]
+                if mine:
+                    rows.append({"dataset": dataset, "policy": policy, "episodes": len(mine),
+                                 **{reason: sum(e.termination == reason for e in mine) for reason in TERMINATIONS}})
         return rows
 
     def write_ratio_table(self, out_dir: str | os.PathLike, reference: str | None = None) -> tuple[Path, Path]:
-        """The ratio table as ``time_to_coverage.csv`` and ``time_to_coverage.md`` in ``out_dir``."""
+        """The ratio table as ``time_to_coverage.csv``, the termination counts as ``terminations.csv``,
+        and both as markdown in ``time_to_coverage.md`` (all in ``out_dir``, written atomically).
+        Returns the ratio CSV and the markdown paths."""
         rows = self.ratio_table(reference)
         out = Path(out_dir)
         csv_path = _write_rows(out / "time_to_coverage.csv", rows)
-        lines = ["| dataset | coverage | policy | reached | mean T | T ratio vs reference | time reduction |", "|---|---|---|---|---|---|---|"]
+        _write_rows(out / "terminations.csv", self.termination_table())
+        labels = {"observed_coverage": "observed", "map_coverage": "map"}
+        lines = [
+            "Time to coverage. *observed*: coverage-region cells observed; *map*: coverage-region cells whose fused",
+            "class (observed, else predicted through the 0.10 / 0.90 thresholds) is certain (senseexpo_gym.metrics).",
+            "",
+            "*T ratio*: mean T / the reference's mean T over the paired episodes (both reached the level);",
+            "*mean paired ratio*: the mean of the per-episode ratios over the same episodes.",
+            "",
+            "| dataset | coverage measure | coverage | policy | reached | mean T | T ratio vs reference | mean paired ratio | time reduction |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
         for r in rows:
             ratio = "n/a" if math.isnan(r["time_ratio"]) else f"{r['time_ratio']:.3f} (vs {r['reference']}, {r['paired_episodes']} paired)"
+            paired_mean = "n/a" if math.isnan(r["mean_paired_ratio"]) else f"{r['mean_paired_ratio']:.3f}"
             reduction = "n/a" if math.isnan(r["reduction_pct"]) else f"{r['reduction_pct']:.1f} %"
             mean_t = "n/a" if math.isnan(r["mean_T"]) else f"{r['mean_T']:.1f}"
-            lines.append(f"| {r['dataset']} | {int(round(r['coverage'] * 100))} % | {r['policy']} | {r['reached']}/{r['episodes']} | {mean_t} | {ratio} | {reduction} |")
+            lines.append(f"| {r['dataset']} | {labels[r['measure']]} | {int(round(r['coverage'] * 100))} % | {r['policy']} | "
+                         f"{r['reached']}/{r['episodes']} | {mean_t} | {ratio} | {paired_mean} | {reduction} |")
+        lines += ["", "Episode terminations (counts per policy).", "",
+                  "| dataset | policy | episodes | " + " | ".join(TERMINATIONS) + " |", "|---|---|---|" + "---|" * len(TERMINATIONS)]
+        for r in self.termination_table():
+            lines.append(f"| {r['dataset']} | {r['policy']} | {r['episodes']} | " + " | ".join(str(r[t]) for t in TERMINATIONS) + " |")
         md_path = out / "time_to_coverage.md"
-        md_path.parent.mkdir(parents=True, exist_ok=True)
-        md_path.write_text("\n".join(lines) + "\n")
+        atomic_write_bytes(md_path, ("\n".join(lines) + "\n").encode())
         return csv_path, md_path
 
 
@@ -293,10 +388,15 @@ def _unique(values: Iterable[str]) -> list[str]:
 
 
 def _write_rows(path: Path, rows: list[dict[str, Any]]) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as f:
+    """Write ``rows`` as CSV (header from the first row; an empty file for no rows), atomically."""
+
+    def write(stream) -> None:
+        text = io.TextIOWrapper(stream, encoding="utf-8", newline="")
         if rows:
-            writer = csv.DictWriter(f, fieldnames=list(rows[0].keys()))
+            writer = csv.DictWriter(text, fieldnames=list(rows[0].keys()))
             writer.writeheader()
             writer.writerows(rows)
-    return path
+        text.flush()
+        text.detach()  # leave the binary stream open for atomic_write's fsync
+
+    return atomic_write(path, write)
