@@ -23,10 +23,14 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 @pytest.fixture(scope="module")
 def kth_test_windows(data_root, tmp_path_factory):
-    """8 real 256-cell windows sampled by the dataset generator on two KTH test floors."""
-    floors = split_maps("test", data_root)[:2]
+    """192 real 256-cell windows drawn the way the kth-test split is (8 episodes over the 11 KTH test floors).
+
+    Fewer windows come from one episode on one floor, and which floor decides the PSNR order:
+    on 50010535_PLAN1 / PLAN2 SenseExpoNet-S loses to smoothing, on 50052751-54 it wins by 3-4 dB.
+    """
+    floors = split_maps("test", data_root)
     out = tmp_path_factory.mktemp("kth_windows")
-    generate_dataset(floors, out, samples=8, seed=11, split="test")
+    generate_dataset(floors, out, samples=192, seed=11, split="test")
     return load_split_arrays(out)
 
 
@@ -54,11 +58,11 @@ def test_shipped_checkpoints_beat_smoothing_on_kth_test_windows(kth_test_windows
         scores[name] = (psnr(probabilities, labels), ssim(probabilities, labels))
         # Structure: every learned model beats the non-learned default clearly (measured +0.07 to +0.12 SSIM here).
         assert scores[name][1] > ssim(smoothing, labels) + 0.05, name
-    # PSNR rewards hedging (0.5 where unsure) and the L1-trained models commit to 0/1 guesses, so on a
-    # handful of windows only SenseExpoNet-S is ahead of smoothing (9.12 vs 8.79 dB; on the whole KTH
-    # test split 8.08 vs 7.11 dB, see the model card) ...
+    # PSNR rewards hedging (0.5 where unsure) and the L1-trained models commit to 0/1 guesses, so only
+    # SenseExpoNet-S is ahead of smoothing on PSNR (9.12 vs 7.24 dB here; on the whole KTH test split
+    # 8.08 vs 7.11 dB, see the model card) ...
     assert scores["senseexpo-s"][0] > psnr(smoothing, labels)
-    # ... and it keeps the paper's ordering over the U-Net baseline (9.12 vs 8.58 dB, 0.802 vs 0.752).
+    # ... and it keeps the paper's ordering over the U-Net baseline (9.12 vs 8.13 dB, 0.665 vs 0.624).
     assert scores["senseexpo-s"][0] > scores["unet-s"][0] and scores["senseexpo-s"][1] > scores["unet-s"][1]
 
 

@@ -6,6 +6,11 @@ it loads with ``torch.load(weights_only=True)`` -- no pickled classes, no code e
     {"format": "senseexpo_gym.checkpoint", "format_version": 1,
      "arch": "senseexpo_net", "config": {...}, "state_dict": {...},
      "extra": {"recipe": {...}, "metrics": {...}, "resnet_pl": True, ...}}
+
+An optional ``extra["temperature"]`` (a float > 0) is the sigmoid temperature a
+:class:`~senseexpo_gym.predictors.torch_predictor.TorchPredictor` built from the file applies
+to the logits (``sigmoid(logits / T)``; absent = 1, the network's own probabilities); see
+:func:`checkpoint_temperature` and :mod:`senseexpo_gym.predictors.calibration`.
 """
 
 from __future__ import annotations
@@ -94,6 +99,19 @@ def load_checkpoint(
     _load_state(path, model, payload["state_dict"])
     model.eval()
     return model, {"arch": arch, "config": dict(config_dict), "extra": payload["extra"]}
+
+
+def checkpoint_temperature(meta: Mapping[str, Any], path: str | Path = "<checkpoint>") -> float:
+    """The temperature stored in a checkpoint's metadata (``extra["temperature"]``), 1.0 when absent.
+
+    ``meta`` is the metadata :func:`load_checkpoint` returns (or the raw payload). A stored value
+    that is not a finite number > 0 raises :class:`PredictorError`.
+    """
+    extra = meta.get("extra") or {}
+    value = extra.get("temperature", 1.0) if isinstance(extra, Mapping) else 1.0
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (value > 0 and value < float("inf")):
+        raise PredictorError(f"checkpoint {path}: extra['temperature'] must be a finite number > 0, got {value!r}")
+    return float(value)
 
 
 def load_weights_into(path: str | Path, model: ConfiguredNet) -> dict[str, Any]:

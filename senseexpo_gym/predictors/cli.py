@@ -1,4 +1,4 @@
-"""Command-line entry points for the predictors: ``senseexpo-dataset``, ``senseexpo-train``, ``senseexpo-eval-predictor``.
+"""Command-line entry points for the predictors: ``senseexpo-dataset``, ``senseexpo-train``, ``senseexpo-eval-predictor``, ``senseexpo-calibrate``.
 
 Each ``*_main(argv)`` parses its arguments, runs, and returns a process exit status (0 = ok,
 2 = bad input: a library error is printed as one line, no traceback).
@@ -26,6 +26,11 @@ DEFAULT_GLOBAL_DATASET_NAMES = {"train": "kth-train-global", "test": "kth-test-g
 COLUMN_TITLES = {
     "predictor": "Predictor", "paradigm": "Paradigm", "params": "Params", "samples": "Samples", "psnr": "PSNR (dB)",
     "ssim": "SSIM", "psnr_unobserved": "PSNR unobserved (dB)", "lpips_alex": "LPIPS (Alex)", "fid": "FID",
+}
+#: Columns of the ``--calibration`` table (scores over the unobserved cells; PSNR / SSIM over whole windows).
+CALIBRATION_COLUMN_TITLES = {
+    "predictor": "Predictor", "temperature": "T", "samples": "Windows", "cells": "Unobserved cells", "ece": "ECE", "nll": "NLL (nats)",
+    "brier": "Brier", "band_fraction": "Cells in 0.10-0.90", "psnr": "PSNR (dB)", "ssim": "SSIM",
 }
 
 
@@ -221,10 +226,11 @@ def _cell(value: Any) -> str:
     return str(value)
 
 
-def rows_to_markdown(rows: Sequence[dict[str, Any]], title: str = "") -> str:
-    """The rows as a markdown table, columns in :data:`COLUMN_TITLES` order (those the first row has)."""
-    columns = [c for c in COLUMN_TITLES if rows and c in rows[0]]
-    header = [COLUMN_TITLES[c] for c in columns]
+def rows_to_markdown(rows: Sequence[dict[str, Any]], title: str = "", titles: dict[str, str] | None = None) -> str:
+    """The rows as a markdown table, columns in ``titles`` (default :data:`COLUMN_TITLES`) order (those the first row has)."""
+    titles = COLUMN_TITLES if titles is None else titles
+    columns = [c for c in titles if rows and c in rows[0]]
+    header = [titles[c] for c in columns]
     lines = ([f"### {title}", ""] if title else []) + ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(_cell(row.get(c, "")) for c in columns) + " |" for row in rows]
     return "\n".join(lines) + "\n"
@@ -242,6 +248,16 @@ def eval_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--figure", type=Path, default=None, help="also write a PNG of a few samples: input, ground truth, each prediction")
     parser.add_argument("--figure-samples", type=int, default=4, help="rows of --figure (samples spread over the set)")
     parser.add_argument("--num-threads", type=int, default=1)
+    parser.add_argument("--calibration", action="store_true",
+                        help="instead of Table I: ECE / NLL / Brier / share of cells in the planner's 0.10-0.90 band over the unobserved cells, "
+                             "plus PSNR / SSIM, and a reliability-diagram PNG")
+    parser.add_argument("--fit-data", type=Path, default=None,
+                        help="with --calibration: a VALIDATION dataset (training floors, e.g. kth-val) to fit each torch predictor's "
+                             "temperature on; adds a '<predictor> @ T fitted' row")
+    parser.add_argument("--fit-limit", type=int, default=None, help="with --fit-data: use only its first N samples")
+    parser.add_argument("--bins", type=int, default=15, help="with --calibration: equal-width probability bins of ECE and the diagram")
+    parser.add_argument("--reliability-figure", type=Path, default=None,
+                        help="with --calibration: reliability-diagram PNG (default PREFIX.reliability.png with --out, else none)")
     args = parser.parse_args(argv)
     import torch
 
@@ -249,6 +265,10 @@ def eval_main(argv: Sequence[str] | None = None) -> int:
     from senseexpo_gym.predictors.global_maps import evaluate_global_paradigms, is_global_dataset
 
     torch.set_num_threads(args.num_threads)
+    if args.calibration:
+        return _calibration_report(args)
+    if args.fit_data is not None or args.reliability_figure is not None:
+        return _fail("--fit-data and --reliability-figure need --calibration")
     try:
         whole_maps = is_global_dataset(args.data)
         if whole_maps:
@@ -271,6 +291,83 @@ def eval_main(argv: Sequence[str] | None = None) -> int:
         writer.writeheader()
         writer.writerows(rows)
         atomic_write_bytes(Path(str(args.out) + ".csv"), text.getvalue().encode())
+    return 0
+
+
+def _write_rows(prefix: Path, table: str, rows: Sequence[dict[str, Any]]) -> None:
+    """``PREFIX.md`` (the table) and ``PREFIX.csv`` (the rows), atomically."""
+    prefix.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(Path(str(prefix) + ".md"), table.encode())
+    text = io.StringIO(newline="")
+    writer = csv.DictWriter(text, fieldnames=list(dict.fromkeys(key for row in rows for key in row)))
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write_bytes(Path(str(prefix) + ".csv"), text.getvalue().encode())
+
+
+def _calibration_report(args: argparse.Namespace) -> int:
+    """``senseexpo-eval-predictor --calibration``: the calibration table, ``PREFIX.{md,csv,json}`` and the reliability PNG."""
+    from senseexpo_gym.predictors.calibration import evaluate_calibration, save_reliability_figure
+    from senseexpo_gym.predictors.global_maps import is_global_dataset
+
+    try:
+        if is_global_dataset(args.data):
+            return _fail("--calibration needs a local-window dataset (not a --global-maps folder)")
+        rows = evaluate_calibration(args.checkpoints, args.data, args.limit, fit_dir=args.fit_data, fit_limit=args.fit_limit, n_bins=args.bins,
+                                    progress=lambda message: print(message, file=sys.stderr, flush=True))
+        figure = args.reliability_figure
+        if figure is None and args.out is not None:
+            figure = Path(str(args.out) + ".reliability.png")
+        if figure is not None:
+            save_reliability_figure(rows, figure, title=f"reliability over unobserved cells: {args.data}")
+    except (SenseExpoError, ValueError, FileNotFoundError) as exc:
+        return _fail(str(exc))
+    table = rows_to_markdown(rows, title=f"calibration: {args.data}", titles=CALIBRATION_COLUMN_TITLES)
+    print(table)
+    if figure is not None:
+        print(f"reliability diagram -> {figure}")
+    if args.out is not None:
+        flat = [{k: v for k, v in row.items() if k != "reliability"} for row in rows]
+        _write_rows(args.out, table, flat)
+        atomic_write_bytes(Path(str(args.out) + ".json"), (json.dumps(rows, indent=1) + "\n").encode())
+    return 0
+
+
+# --------------------------------------------------------------------------- senseexpo-calibrate
+
+
+def calibrate_main(argv: Sequence[str] | None = None) -> int:
+    """``senseexpo-calibrate --checkpoints senseexpo-s ... --data VAL_DIR [--out FILE.json]``: fit temperatures (temperature scaling)."""
+    parser = argparse.ArgumentParser(prog="senseexpo-calibrate",
+                                     description="Fit each torch predictor's temperature (sigmoid(logits / T)) by minimising NLL on the unobserved cells of a validation set.")
+    parser.add_argument("--checkpoints", nargs="+", required=True, help="checkpoint paths or registered names of torch predictors")
+    parser.add_argument("--data", required=True, type=Path, help="VALIDATION dataset folder (training floors, e.g. kth-val; never the test split)")
+    parser.add_argument("--limit", type=int, default=None, help="use only the first N samples")
+    parser.add_argument("--out", type=Path, default=None, help="write the fitted temperatures as JSON")
+    parser.add_argument("--num-threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    import torch
+
+    from senseexpo_gym.predictors.calibration import fit_predictor_temperature
+    from senseexpo_gym.predictors.dataset import read_manifest
+    from senseexpo_gym.predictors.registry import make_predictor
+
+    torch.set_num_threads(args.num_threads)
+    fitted: dict[str, Any] = {}
+    try:
+        manifest = read_manifest(args.data)
+        if manifest.get("split") == "test":
+            return _fail(f"{args.data} is a test split; fit temperatures on a validation set of training floors")
+        for spec in args.checkpoints:
+            fit = fit_predictor_temperature(make_predictor(spec), args.data, args.limit)
+            fitted[spec] = fit.to_dict()
+            print(f"{spec}: T = {fit.temperature:.4f} (NLL {fit.nll_before:.4f} -> {fit.nll_after:.4f} nats over {fit.cells} unobserved cells)")
+    except (SenseExpoError, ValueError, FileNotFoundError) as exc:
+        return _fail(str(exc))
+    if args.out is not None:
+        record = {"data": str(args.data), "split": manifest.get("split"), "seed": manifest.get("seed"),
+                  "samples": min(manifest.get("samples", 0), args.limit or manifest.get("samples", 0)), "temperatures": fitted}
+        atomic_write_bytes(args.out, (json.dumps(record, indent=1) + "\n").encode())
     return 0
 
 

@@ -17,6 +17,7 @@ from typing import Callable
 from senseexpo_gym.errors import ConfigError
 from senseexpo_gym.predictors.base import Predictor
 from senseexpo_gym.predictors.heuristic import SmoothingPredictor, UniformPredictor
+from senseexpo_gym.predictors.oracle import ORACLE_NAME, OraclePredictor
 
 ENTRY_POINT_GROUP = "senseexpo_gym.predictors"
 CHECKPOINT_SUFFIXES = (".pt", ".pth", ".ckpt")
@@ -24,7 +25,21 @@ CHECKPOINT_SUFFIXES = (".pt", ".pth", ".ckpt")
 _BUILTIN: dict[str, Callable[[], Predictor]] = {
     "none": UniformPredictor,
     "smoothing": SmoothingPredictor,
+    ORACLE_NAME: OraclePredictor,  # benchmarks only: reads the ground truth (see predictors/oracle.py)
 }
+
+
+def _load_calibrated(name: str) -> Predictor:
+    """A shipped checkpoint with the temperature fitted on kth-val (``senseexpo_gym.predictors.calibration``)."""
+    from senseexpo_gym.predictors.calibration import load_calibrated
+
+    return load_calibrated(name)
+
+
+#: The shipped checkpoints with temperature scaling (``sigmoid(logits / T)``, T fitted on kth-val training floors).
+CALIBRATED_PREDICTORS = ("senseexpo-s-calibrated", "unet-s-calibrated", "lama-s-calibrated")
+for _calibrated_name in CALIBRATED_PREDICTORS:
+    _BUILTIN[_calibrated_name] = lambda n=_calibrated_name: _load_calibrated(n)
 
 
 def register_predictor(name: str, factory: Callable[[], Predictor]) -> None:

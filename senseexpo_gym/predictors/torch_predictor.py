@@ -2,7 +2,12 @@
 
 * :class:`TorchPredictor` wraps an :class:`~senseexpo_gym.predictors.nets.OccupancyNet`
   (eval mode, ``torch.inference_mode``, optional channels-last, batched).
-* :func:`export_onnx` writes the network's *probabilities* graph to an ONNX file (optional
+* Temperature: the networks' ``forward`` returns logits ``z``; a predictor with
+  ``temperature=T`` returns ``sigmoid(z / T)`` (``T = 1``: the network's own probabilities).
+  ``T`` comes from the constructor, else from the checkpoint's ``extra["temperature"]``, else 1;
+  :mod:`senseexpo_gym.predictors.calibration` fits it (temperature scaling).
+* :func:`export_onnx` writes the network's *probabilities* graph (with the temperature divided
+  into the logits inside the graph) to an ONNX file (optional
   packages ``onnx`` + ``onnxscript``), and :class:`OnnxRuntimePredictor` runs such a file
   with ONNX Runtime (optional package ``onnxruntime``), the fastest CPU path measured by
   ``benchmarks/bench_predictor_latency.py``.
@@ -37,7 +42,7 @@ from torch import nn
 
 from senseexpo_gym.errors import ConfigError, MapNotFoundError, PredictorError
 from senseexpo_gym.predictors.base import Predictor
-from senseexpo_gym.predictors.checkpoint import load_checkpoint
+from senseexpo_gym.predictors.checkpoint import checkpoint_temperature, load_checkpoint
 from senseexpo_gym.predictors.nets import OccupancyNet
 
 
@@ -72,11 +77,20 @@ def _set_threads(num_threads: int | None) -> None:
     torch.set_num_threads(num_threads)
 
 
+def check_temperature(temperature: object, where: str = "temperature") -> float:
+    """``temperature`` as a float, or a :class:`ConfigError` unless it is a finite number > 0."""
+    if isinstance(temperature, bool) or not isinstance(temperature, (int, float)) or not np.isfinite(temperature) or temperature <= 0:
+        raise ConfigError(f"{where} must be a finite number > 0 (probabilities = sigmoid(logits / temperature)), got {temperature!r}")
+    return float(temperature)
+
+
 class TorchPredictor(Predictor):
-    """A :class:`Predictor` backed by a torch occupancy network (returns sigmoid probabilities).
+    """A :class:`Predictor` backed by a torch occupancy network (returns ``sigmoid(logits / temperature)``).
 
     The model is moved to ``device`` (and to channels-last memory layout, faster on CPU) in
     place and put in eval mode; ``batch_size`` windows are run per forward pass.
+    ``temperature`` (> 0, default 1 = the network's own probabilities) divides the logits
+    before the sigmoid: > 1 softens over-confident outputs, < 1 sharpens them.
     """
 
     def __init__(
@@ -87,11 +101,13 @@ class TorchPredictor(Predictor):
         batch_size: int = 16,
         channels_last: bool = True,
         num_threads: int | None = None,
+        temperature: float = 1.0,
     ) -> None:
         if not isinstance(model, OccupancyNet):
             raise PredictorError(f"TorchPredictor needs an OccupancyNet (SenseExpoNet, UNet, LamaGenerator), got {type(model).__name__}")
         if not isinstance(batch_size, int) or batch_size < 1:
             raise ConfigError(f"TorchPredictor batch_size must be a positive int, got {batch_size!r}")
+        self.temperature = check_temperature(temperature)
         _set_threads(num_threads)
         self.device = torch.device(device)
         self.channels_last = bool(channels_last)
@@ -100,15 +116,35 @@ class TorchPredictor(Predictor):
         self.model = model.to(self.device, memory_format=torch.channels_last if self.channels_last else torch.contiguous_format).eval()
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path, device: str | torch.device = "cpu", name: str | None = None, expected_arch: str | None = None, **kwargs: Any) -> "TorchPredictor":
-        """Rebuild the network saved by :func:`~senseexpo_gym.predictors.checkpoint.save_checkpoint` and wrap it."""
-        model, _meta = load_checkpoint(path, expected_arch=expected_arch)
+    def from_checkpoint(
+        cls, path: str | Path, device: str | torch.device = "cpu", name: str | None = None, expected_arch: str | None = None,
+        temperature: float | None = None, **kwargs: Any,
+    ) -> "TorchPredictor":
+        """Rebuild the network saved by :func:`~senseexpo_gym.predictors.checkpoint.save_checkpoint` and wrap it.
+
+        ``temperature=None`` takes the checkpoint's ``extra["temperature"]`` (1 when absent).
+        """
+        model, meta = load_checkpoint(path, expected_arch=expected_arch)
         if not isinstance(model, OccupancyNet):
             raise PredictorError(f"checkpoint {path} holds a {model.arch_name!r} network, which is not a map predictor")
-        return cls(model, device=device, name=name or Path(path).stem, **kwargs)
+        if temperature is None:
+            temperature = checkpoint_temperature(meta, path)
+        return cls(model, device=device, name=name or Path(path).stem, temperature=temperature, **kwargs)
+
+    def with_temperature(self, temperature: float, name: str | None = None) -> "TorchPredictor":
+        """Another predictor over the SAME network (weights shared, not copied) with another temperature."""
+        return type(self)(self.model, device=self.device, name=name or self.name, batch_size=self.batch_size,
+                          channels_last=self.channels_last, temperature=temperature)
+
+    def predict_logits(self, windows: np.ndarray) -> np.ndarray:
+        """(N, 3, S, S) float32 binary windows -> (N, S, S) float32 raw network logits (no temperature)."""
+        return self._run(windows, probabilities=False)
 
     def predict(self, windows: np.ndarray) -> np.ndarray:
-        """(N, 3, S, S) float32 binary windows -> (N, S, S) float32 occupancy probabilities."""
+        """(N, 3, S, S) float32 binary windows -> (N, S, S) float32 occupancy probabilities ``sigmoid(logits / temperature)``."""
+        return self._run(windows, probabilities=True)
+
+    def _run(self, windows: np.ndarray, probabilities: bool) -> np.ndarray:
         batch = as_window_batch(windows, self.model.in_channels, self.name)
         self.model.eval()
         outputs = []
@@ -117,19 +153,26 @@ class TorchPredictor(Predictor):
                 x = torch.from_numpy(batch[start : start + self.batch_size]).to(self.device)
                 if self.channels_last:
                     x = x.contiguous(memory_format=torch.channels_last)
-                outputs.append(self.model.probabilities(x)[:, 0].float().cpu().numpy())
+                logits = self.model(x)[:, 0].float()
+                if probabilities:
+                    logits = torch.sigmoid(logits if self.temperature == 1.0 else logits / self.temperature)
+                outputs.append(logits.cpu().numpy())
         return np.ascontiguousarray(np.concatenate(outputs, axis=0), dtype=np.float32)
 
 
 class _ProbabilityGraph(nn.Module):
-    """Wraps a network so that its exported graph outputs probabilities, not logits."""
+    """Wraps a network so that its exported graph outputs probabilities ``sigmoid(logits / temperature)``, not logits."""
 
-    def __init__(self, model: OccupancyNet) -> None:
+    def __init__(self, model: OccupancyNet, temperature: float = 1.0) -> None:
         super().__init__()
         self.model = model
+        self.temperature = check_temperature(temperature)
 
     def forward(self, windows: torch.Tensor) -> torch.Tensor:
-        return torch.sigmoid(self.model(windows))
+        logits = self.model(windows)
+        if self.temperature != 1.0:  # a constant Div node in the exported graph
+            logits = logits / self.temperature
+        return torch.sigmoid(logits)
 
 
 def _require_modules(purpose: str, *modules: str) -> None:
@@ -139,14 +182,21 @@ def _require_modules(purpose: str, *modules: str) -> None:
         raise ModuleNotFoundError(f"{purpose} needs the optional package(s) {absent}: pip install {' '.join(absent)}", name=absent[0])
 
 
-def export_onnx(model: OccupancyNet, path: str | Path, window_cells: int = 256) -> Path:
+def export_onnx(model: "OccupancyNet | TorchPredictor", path: str | Path, window_cells: int = 256, temperature: float | None = None) -> Path:
     """Export ``model``'s probability graph: input "windows" (N, 3, S, S) -> output "occupancy" (N, 1, S, S).
 
     Uses torch's dynamo ONNX exporter (``rfft2``/``irfft2`` become ONNX DFT ops, opset 18).
     The window side S is fixed to ``window_cells``; the batch size N is dynamic.
+    ``model`` is a network or a :class:`TorchPredictor`; the graph outputs
+    ``sigmoid(logits / temperature)`` with ``temperature`` defaulting to the predictor's (1 for a
+    bare network), so a calibrated predictor exports calibrated.
     Needs the optional packages ``onnx`` and ``onnxscript``.
     """
     _require_modules("ONNX export", "onnx", "onnxscript")
+    if isinstance(model, TorchPredictor):
+        temperature = model.temperature if temperature is None else temperature
+        model = model.model
+    temperature = 1.0 if temperature is None else check_temperature(temperature)
     if not isinstance(model, OccupancyNet):
         raise PredictorError(f"export_onnx needs an OccupancyNet, got {type(model).__name__}")
     path = Path(path)
@@ -154,7 +204,7 @@ def export_onnx(model: OccupancyNet, path: str | Path, window_cells: int = 256) 
         raise MapNotFoundError(f"cannot write ONNX file {path}: folder {path.parent} does not exist")
     example = torch.zeros(2, model.in_channels, window_cells, window_cells)
     model.check_input(example)
-    graph = _ProbabilityGraph(model).eval()
+    graph = _ProbabilityGraph(model, temperature).eval()
     batch = torch.export.Dim("batch", min=1, max=4096)
     exporter_log = logging.getLogger("torch.onnx")
     previous_level = exporter_log.level

@@ -1,0 +1,56 @@
+"""The ``oracle`` predictor: the ground truth inside the window, to measure how fast a planner could be.
+
+For benchmarks only, never a default: it reads the map the robot is exploring, which no real
+predictor can. The env hands it the ground-truth window before each prediction (it checks
+:attr:`OraclePredictor.needs_ground_truth`), and every result that used it says so
+(``senseexpo-bench`` marks it in ``run.json`` and in the table heading).
+
+Ground truth to probability: FREE -> 0.0, OCCUPIED -> 1.0, and UNKNOWN ground-truth cells (the
+outside of the building, which the robot can neither enter nor see through) -> 1.0; cells off
+the map -> 1.0 (the env never fuses them).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from senseexpo_gym.core.belief import window_bounds
+from senseexpo_gym.core.grid import FREE
+from senseexpo_gym.errors import PredictorError
+from senseexpo_gym.predictors.base import Predictor
+
+ORACLE_NAME = "oracle"
+
+
+def ground_truth_window(cells: np.ndarray, center_rc: tuple[int, int], side_cells: int) -> np.ndarray:
+    """float32 (S, S) occupancy of the ground-truth codes around ``center_rc`` (same window as the predictor input)."""
+    out = np.ones((side_cells, side_cells), dtype=np.float32)
+    on_map, in_window = window_bounds(cells.shape, center_rc, side_cells)
+    if not on_map.is_empty:
+        out[in_window.slices] = np.where(cells[on_map.slices] == FREE, np.float32(0.0), np.float32(1.0))
+    return out
+
+
+class OraclePredictor(Predictor):
+    """Returns the ground truth of the window the env set with :meth:`set_truth_window` (batch of one)."""
+
+    name = ORACLE_NAME
+    #: The env passes the ground-truth window to predictors that set this (no real predictor does).
+    needs_ground_truth = True
+
+    def __init__(self) -> None:
+        self._truth: np.ndarray | None = None
+
+    def set_truth_window(self, truth: np.ndarray) -> None:
+        """The ground-truth occupancy (S, S) of the next window to predict (see :func:`ground_truth_window`)."""
+        self._truth = np.asarray(truth, dtype=np.float32)
+
+    def predict(self, windows: np.ndarray) -> np.ndarray:
+        if self._truth is None:
+            raise PredictorError("the oracle predictor needs the env to set its ground-truth window first "
+                                 "(it only works as an env's predictor, for benchmarks)")
+        if windows.ndim != 4 or windows.shape[0] != 1 or windows.shape[2:] != self._truth.shape:
+            raise PredictorError(f"the oracle predictor predicts one window of shape {self._truth.shape}, "
+                                 f"got input of shape {windows.shape}")
+        truth, self._truth = self._truth, None  # one truth window serves exactly one prediction
+        return truth[None].copy()
