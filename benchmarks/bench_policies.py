@@ -11,12 +11,23 @@ shares (reachability + observed frontier regions); plus, for the path costs, sci
 ``MCP_Geometric`` whole-map distance field against this library's Dijkstra, and for the env's
 per-step frontier count, the incremental ``FrontierTracker`` against a full-map frontier pass.
 
+MapEx section (``--mapex-only`` runs just it): at an early belief (``--scans``) and at a
+mid-episode belief (``--mid-scans`` scans within ``--mid-radius-m`` of the start), the default
+``variant="mapex"`` (visibility region, straight-line distance) against the earlier
+``variant="raycast"`` (250-ray lidar gain, path cost) measured in the same run, both between
+refreshes (cached prediction); and the global-prediction refresh after ``--refresh-scans``
+further scans near the robot: every tile re-predicted vs the tile cache (only tiles whose
+observed content changed), with the smoothing predictor and with ``--mapex-predictor``
+(default ``lama-s``; ``none`` skips it).
+
 Usage: ``python benchmarks/bench_policies.py [--floors 50015847 50052750] [--scans 12] [--repeats 7]``
+       ``python benchmarks/bench_policies.py --mapex-only --floors 50015847 50010535_PLAN2``
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import statistics
 import time
@@ -46,8 +57,12 @@ def data_root() -> Path:
     return Path(env) if env else Path(__file__).resolve().parents[2] / "shared" / "maps"
 
 
-def partly_explored_view(floor: str, scans: int, seed: int = 0) -> tuple[PlannerView, float]:
-    """A PlannerView of a KTH floor after ``scans`` lidar scans around its first start pose, and the explored fraction."""
+def partly_explored_view(floor: str, scans: int, seed: int = 0, radius_m: float = 15.0, extra_scans: int = 0):
+    """A PlannerView of a KTH floor after ``scans`` lidar scans within ``radius_m`` of its first start pose, and the explored fraction.
+
+    With ``extra_scans`` > 0, returns ``(view, explored, later_view)``: ``later_view`` after that
+    many further scans within 3 m of the last pose (what ``refresh_every_steps`` steps add).
+    """
     grid = load_kth_grid(data_root() / "kth" / "grids" / floor, RESOLUTION_M)
     rng = np.random.default_rng(seed)
     lidar = Lidar(LidarConfig(), grid)
@@ -56,21 +71,30 @@ def partly_explored_view(floor: str, scans: int, seed: int = 0) -> tuple[Planner
     start = grid.start_poses[0]
     start_rc = grid.cell_of(start.x_m, start.y_m)
     reachable = np.argwhere(components_containing(grid.free_mask, [start_rc]))
-    near = reachable[np.hypot(*(reachable - np.array(start_rc)).T) * RESOLUTION_M < 15.0]
+    near = reachable[np.hypot(*(reachable - np.array(start_rc)).T) * RESOLUTION_M < radius_m]
     poses = [start] + [grid.cell_to_world(r + 0.5, c + 0.5) + (0.0,) for r, c in near[rng.choice(len(near), scans - 1)]]
-    for pose in poses:
-        lidar.scan_into(belief, pose, rng)
-        centre = grid.cell_of(pose[0], pose[1])
-        window = belief.local_window(centre, WINDOW_CELLS)[None]
-        belief.fuse_prediction(centre, predictor(window)[0])
     costmap = InflatedCostMap(grid.shape, RESOLUTION_M, ROBOT_RADIUS_M, unknown_cost=2.0)
-    costmap.full_update(belief.observed)
-    x_m, y_m = poses[-1][0], poses[-1][1]
 
-    view = PlannerView(belief.observed, belief.predicted, costmap.weights, Pose(x_m, y_m, 0.0), RESOLUTION_M,
-                       grid.origin_m, LidarConfig().max_range_m, ROBOT_RADIUS_M, step=100)
+    def scan(pose_list) -> PlannerView:
+        for pose in pose_list:
+            lidar.scan_into(belief, pose, rng)
+            centre = grid.cell_of(pose[0], pose[1])
+            window = belief.local_window(centre, WINDOW_CELLS)[None]
+            belief.fuse_prediction(centre, predictor(window)[0])
+        costmap.full_update(belief.observed)
+        x_m, y_m = pose_list[-1][0], pose_list[-1][1]
+        return PlannerView(belief.observed.copy(), belief.predicted.copy(), costmap.weights.copy(), Pose(x_m, y_m, 0.0), RESOLUTION_M,
+                           grid.origin_m, LidarConfig().max_range_m, ROBOT_RADIUS_M, step=100)
+
+    view = scan(poses)
     explored = belief.observed_coverage_cells / max(belief.coverage_cells, 1)
-    return view, explored
+    if extra_scans <= 0:
+        return view, explored
+    last_rc = np.array(grid.cell_of(poses[-1][0], poses[-1][1]))
+    close = reachable[np.hypot(*(reachable - last_rc).T) * RESOLUTION_M < 3.0]
+    later = scan([grid.cell_to_world(r + 0.5, c + 0.5) + (0.0,) for r, c in close[rng.choice(len(close), extra_scans)]])
+    later = dataclasses.replace(later, step=view.step + 10)
+    return view, explored, later
 
 
 def median_ms(fn, repeats: int) -> float:
@@ -133,14 +157,72 @@ def bench_floor(floor: str, scans: int, repeats: int) -> None:
           f"(x{mcp_ms / ours_ms:4.2f} faster); policies stop it early at their targets")
 
 
+def bench_mapex(floor: str, scans: int, radius_m: float, refresh_scans: int, repeats: int, predictor_name: str) -> None:
+    """MapEx goal selection: variant "mapex" vs the earlier "raycast", and tile-cached vs full global-prediction refreshes."""
+    from senseexpo_gym.policies.mapex import MapExConfig, MapExPolicy
+
+    view, explored, later = partly_explored_view(floor, scans, radius_m=radius_m, extra_scans=refresh_scans)
+    h, w = view.shape
+    tiles = -(-h // WINDOW_CELLS) * -(-w // WINDOW_CELLS)
+    print(f"\nfloor {floor} (MapEx): {h} x {w} cells, {scans} scans within {radius_m:.0f} m: {explored:.0%} of the coverage region observed")
+    smoothing = SmoothingPredictor()
+    timings: dict[str, float] = {}
+    for variant in ("raycast", "mapex"):
+        policy = MapExPolicy(smoothing, MapExConfig(variant=variant))
+        cached = policy._predict_global(view)
+        allowed = policy._allowed_mask(view)
+        count = len(policy.candidates(view, allowed))
+
+        def select() -> None:
+            policy.reset(0)
+            policy.prediction = cached  # goal selection between refreshes (the common case)
+            policy._allowed_mask(view)
+            assert policy.select_goal(view, allowed) is not None, f"mapex/{variant} found no goal on {floor}"
+
+        select()  # warm-up (numba compile)
+        timings[variant] = median_ms(select, repeats)
+        flag = "ok" if timings[variant] < BUDGET_MS else f"OVER the {BUDGET_MS:.0f} ms budget"
+        print(f"  variant={variant:8s} goal selection {timings[variant]:7.1f} ms  ({count} candidate regions, "
+              f"distance={policy.config.distance_mode})   {flag}")
+    print(f"  variant=mapex vs variant=raycast: x{timings['raycast'] / timings['mapex']:.1f} faster")
+
+    members = [("smoothing", smoothing)]
+    if predictor_name != "none":
+        from senseexpo_gym.predictors.registry import make_predictor
+
+        members.append((predictor_name, make_predictor(predictor_name)))
+    for name, predictor in members:
+        full = MapExPolicy(predictor, MapExConfig(cache_tiles=False))
+        full_ms = median_ms(lambda: full._predict_global(later), max(2, repeats // 3))
+        cached_policy = MapExPolicy(predictor, MapExConfig())
+        times, changed = [], 0
+        for _ in range(max(2, repeats // 3)):
+            cached_policy.reset(0)
+            cached_policy._predict_global(view)  # the previous refresh
+            t = time.perf_counter()
+            changed = cached_policy._predict_global(later).tiles_predicted
+            times.append(time.perf_counter() - t)
+        inc_ms = 1e3 * statistics.median(times)
+        print(f"  refresh ({name}) after {refresh_scans} more scans: all {tiles} tiles {full_ms:7.1f} ms vs tile cache "
+              f"({changed} changed tiles) {inc_ms:7.1f} ms (x{full_ms / max(inc_ms, 1e-6):.1f} faster)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--floors", nargs="+", default=["50015847", "50010535_PLAN1", "50052750"])
     parser.add_argument("--scans", type=int, default=12)
     parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--mid-scans", type=int, default=80, help="scans of the mid-episode belief (MapEx section)")
+    parser.add_argument("--mid-radius-m", type=float, default=45.0, help="scan poses within this distance of the start (mid-episode belief)")
+    parser.add_argument("--refresh-scans", type=int, default=5, help="scans between two refreshes of the MapEx prediction")
+    parser.add_argument("--mapex-predictor", default="lama-s", help="predictor for the refresh timing besides smoothing; 'none' skips it")
+    parser.add_argument("--mapex-only", action="store_true", help="run only the MapEx section")
     args = parser.parse_args()
     for floor in args.floors:
-        bench_floor(floor, args.scans, args.repeats)
+        if not args.mapex_only:
+            bench_floor(floor, args.scans, args.repeats)
+        bench_mapex(floor, args.scans, 15.0, args.refresh_scans, args.repeats, "none")
+        bench_mapex(floor, args.mid_scans, args.mid_radius_m, args.refresh_scans, args.repeats, args.mapex_predictor)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from senseexpo_gym.errors import SenseExpoError
+from senseexpo_gym.errors import ConfigError, SenseExpoError
 from senseexpo_gym.evaluation.plots import plot_all
 from senseexpo_gym.evaluation.runner import EvaluationConfig, PolicySpec, evaluate, procedural_maps
 from senseexpo_gym.policies import POLICY_NAMES
@@ -37,6 +37,54 @@ def quick_maps() -> list:
     return procedural_maps(3, "house") + procedural_maps(2, "office")
 
 
+def mapex_predictor_specs(values: Sequence[str] | None, quick: bool) -> list[str]:
+    """The ``--mapex-predictor`` values split on commas; [] = the env's predictor (``env``, or none given with --quick)."""
+    specs = [part.strip() for value in (values or []) for part in str(value).split(",") if part.strip()]
+    if not specs:
+        specs = [] if quick else [DEFAULT_MAPEX_PREDICTOR]
+    if "env" in specs:
+        if len(specs) > 1:
+            raise ConfigError("--mapex-predictor: 'env' cannot be an ensemble member")
+        return []
+    return specs
+
+
+def mapex_overrides(values: Sequence[str] | None, quick: bool, env_id: str, env_overrides: dict) -> dict:
+    """The MapEx policy overrides (recorded in run.json): its predictor(s) and the variance method they give.
+
+    Two or more specs are an ensemble (``uncertainty: ensemble``); with one (or the env's
+    predictor), the predictor is built once here to record which fallback it gets
+    (``mc_dropout`` or ``bernoulli``, see :func:`senseexpo_gym.policies.mapex.resolve_uncertainty`).
+    """
+    from senseexpo_gym.policies.mapex import resolve_uncertainty
+    from senseexpo_gym.predictors.registry import make_predictor
+
+    specs = mapex_predictor_specs(values, quick)
+    if len(specs) >= 2:
+        return {"predictor": specs, "uncertainty": "ensemble"}
+    overrides: dict = {"predictor": specs[0]} if specs else {}
+    spec = specs[0] if specs else _env_predictor_spec(env_id, env_overrides)
+    overrides["uncertainty"] = resolve_uncertainty([make_predictor(spec)]) if spec is not None else "auto"
+    return overrides
+
+
+def _env_predictor_spec(env_id: str, env_overrides: dict):
+    """The predictor the env builds (its preset's, unless overridden); None when it cannot be told here."""
+    if "predictor" in env_overrides:
+        return env_overrides["predictor"]
+    try:
+        import gymnasium as gym
+
+        import senseexpo_gym  # noqa: F401  (registers the env ids)
+        from senseexpo_gym.envs.config import make_config
+
+        kwargs = dict(gym.spec(env_id).kwargs)
+        preset = kwargs.pop("preset", "default")
+        return make_config(preset, **{k: v for k, v in kwargs.items() if k != "render_mode"}).predictor
+    except Exception:  # noqa: BLE001 - an unknown env id fails later with its own message
+        return None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="senseexpo-bench", description="Run the SenseExpo exploration benchmark.")
     parser.add_argument("--maps", nargs="+", help="map specs: 'procedural[:PRESET[:COUNT]]', a collection (kth, mrpb, houseexpo, ...) or map paths; none = --quick")
@@ -46,9 +94,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--max-steps", type=int, default=QUICK_MAX_STEPS, help="time steps before an episode is truncated")
     parser.add_argument("--workers", type=int, default=None, help=f"parallel worker processes (default 1; {QUICK_WORKERS} with --quick)")
     parser.add_argument("--predictor", default=None, help="predictor name or checkpoint for the env (default: the env's)")
-    parser.add_argument("--mapex-predictor", default=None,
-                        help=f"predictor name or checkpoint for the MapEx-style planner's global prediction (default {DEFAULT_MAPEX_PREDICTOR}; "
-                             "with --quick the env's); 'env' = the env's predictor")
+    parser.add_argument("--mapex-predictor", nargs="+", default=None, metavar="PREDICTOR",
+                        help=f"predictor name or checkpoint for the MapEx planner's global prediction (default {DEFAULT_MAPEX_PREDICTOR}; "
+                             "with --quick the env's); 'env' = the env's predictor; several (space- or comma-separated, "
+                             "e.g. a.pt b.pt c.pt) = MapEx's ensemble, whose variance scores the frontiers")
     parser.add_argument("--env-id", default="SenseExpo-v0", help="registered env id")
     parser.add_argument("--out", default="senseexpo-bench-results", help="output folder (episodes/, CSV and markdown tables, figures)")
     parser.add_argument("--reference", default=None, help="policy the time ratios are relative to (default nearest_frontier)")
@@ -70,11 +119,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         config = EvaluationConfig(env_id=args.env_id, env_overrides=env_overrides, max_steps=max_steps, workers=workers,
                                   out_dir=str(out), progress=not args.no_progress)
-        mapex_predictor = args.mapex_predictor or (None if quick else DEFAULT_MAPEX_PREDICTOR)
-        if mapex_predictor == "env":
-            mapex_predictor = None
-        policies = [PolicySpec(name, {"predictor": mapex_predictor}) if name == "mapex" and mapex_predictor else name
-                    for name in args.policies]
+        mapex = mapex_overrides(args.mapex_predictor, quick, args.env_id, env_overrides) if "mapex" in args.policies else {}
+        policies = [PolicySpec(name, mapex) if name == "mapex" and mapex else name for name in args.policies]
         result = evaluate(policies, maps, args.starts if args.starts else "published", args.seeds, config)
     except SenseExpoError as exc:
         print(f"senseexpo-bench: {exc}", file=sys.stderr)

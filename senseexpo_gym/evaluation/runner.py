@@ -292,14 +292,18 @@ def _make_policy(spec: PolicySpec, env: gym.Env) -> ExplorationPolicy:
     base = env.unwrapped
     predictor = base.predictor
     if "predictor" in overrides:  # a policy-specific predictor (e.g. MapEx's global predictor), by name or checkpoint path
-        predictor = make_predictor(overrides.pop("predictor"))
+        chosen = overrides.pop("predictor")
+        # A list / tuple of specs is MapEx's ensemble: one predictor per member.
+        predictor = [make_predictor(p) for p in chosen] if isinstance(chosen, (list, tuple)) else make_predictor(chosen)
     if spec.name == "mapex":
         overrides.setdefault("window_cells", base.config.window_cells)
     return make_policy(spec.name, predictor=predictor, **overrides)
 
 
 def _record(trace: dict[str, list], info: dict[str, Any], wall_s: float) -> None:
+    """Append one step's :data:`TRACE_COLUMNS` (the info dict's metrics and distance, and the step's wall-clock)."""
     trace["T"].append(int(info["step"]))
-    for name in ("coverage", "predicted_coverage", "prediction_accuracy", "occupied_iou", "path_length_m"):
-        trace[name].append(float(info[name]))
+    for name in TRACE_COLUMNS:
+        if name not in ("T", "step_wall_s"):
+            trace[name].append(float(info[name]))
     trace["step_wall_s"].append(float(wall_s))

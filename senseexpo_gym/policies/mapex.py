@@ -1,24 +1,112 @@
-"""MapEx-style exploration (Ho et al., ICRA 2025): frontiers scored by probabilistic information gain.
+"""MapEx exploration (Ho et al., ICRA 2025, castacks/MapEx): frontiers scored by probabilistic information gain.
 
-1. *Global prediction*: the observed map is cut into non-overlapping ``window_cells`` tiles,
-   encoded exactly as the env encodes predictor windows (3 binary channels free / uncertain /
-   obstacle, :meth:`senseexpo_gym.core.belief.BeliefMap.local_window_into`), and every member of
-   an ensemble of predictors predicts every tile. Per cell: the ensemble mean and variance of
-   the occupancy probability. Observed cells are certain (mean 0 or 1, variance 0).
-   It is cached and recomputed at goal selection only when ``refresh_every_steps`` env steps
-   passed since the last one.
-2. *Uncertainty without an ensemble*: with one predictor, MapEx's ensemble is replaced by
-   ``mc_dropout_samples`` Monte-Carlo dropout passes when the predictor wraps a torch module with
-   dropout layers (found as the predictor itself or its ``model`` / ``network`` / ``net`` /
-   ``module`` attribute; dropout is forced on during these passes only). Otherwise (no torch,
-   no dropout: e.g. the heuristic predictors) the variance is the Bernoulli variance
-   ``p (1 - p)`` of the single prediction: highest where the predictor is least sure.
-3. *Information gain* of each observed frontier region's (snapped) centre (frontier pieces
-   within ``2 * merge_radius_m`` of each other form one region): 250 beams over
-   360 degrees out to the sensor range, cast with the env's own lidar on the mean prediction
-   (a cell blocks when observed OCCUPIED, or unknown with mean occupancy >= 0.8); the gain is
-   the summed ensemble variance of the visible cells that are still unknown, divided by the
-   path cost (metres, at least ``min_distance_m``) from the robot. The goal is the maximum.
+Two variants share the global prediction; ``MapExConfig.variant`` picks the scoring.
+
+**Global prediction (both variants).** The observed map is cut into non-overlapping
+``window_cells`` tiles, encoded exactly as the env encodes predictor windows (3 binary
+channels free / uncertain / obstacle, :meth:`senseexpo_gym.core.belief.BeliefMap.local_window_into`),
+and every member of an ensemble of predictors predicts every tile. Per cell: the ensemble
+mean and (population) variance of the occupancy probability; observed cells are certain
+(mean 0 or 1, variance 0). The prediction is refreshed at goal selection when
+``refresh_every_steps`` env steps passed since the last refresh. With ``cache_tiles`` (default)
+each tile's statistics are kept and a refresh re-predicts only the tiles whose observed
+content changed since the previous refresh (a tile's input depends on its own cells only,
+so the result is identical to re-predicting every tile with a deterministic predictor).
+
+**Uncertainty** (``uncertainty="auto"``; the method used is :attr:`MapExPolicy.uncertainty_method`
+and ``GlobalPrediction.method``): with two or more predictors, the ensemble variance
+(``"ensemble"``, MapEx's). With one, ``mc_dropout_samples`` Monte-Carlo dropout passes when
+the predictor wraps a torch module with dropout layers (the predictor itself or its ``model`` /
+``network`` / ``net`` / ``module`` attribute; dropout is forced on during these passes only),
+``"mc_dropout"``; otherwise (no torch, no dropout, e.g. the heuristic predictors) the Bernoulli
+variance ``p (1 - p)`` of the single prediction, ``"bernoulli"``.
+
+**variant="mapex"** (default; MapEx's ``visvarprob`` mode, "MapEx" in the paper):
+
+1. Frontier cells are observed FREE cells with an UNKNOWN cell among their 8 neighbours;
+   8-connected regions of more than 10 cells (``min_region_cells`` = 11) are the candidates.
+   A region's goal is its member nearest the region's mean position (the nearest reachable,
+   non-blacklisted member when that one is not). When no such region is left, regions of at
+   least ``fallback_region_cells`` = 3 cells are the candidates (narrow corridors).
+2. Its information gain is the summed ensemble variance of the still-UNKNOWN cells of its
+   *visibility region* on the mean prediction: ``num_beams`` = 250 rays from the goal cell out
+   to the sensor range, stopping at the first cell that is observed OCCUPIED or unknown with
+   mean occupancy >= ``occupied_threshold`` = 0.8 (MapEx's probabilistic raycast with hit
+   threshold 0.8), the ray end cells joined into a polygon and filled
+   (:mod:`senseexpo_gym.policies.visibility`).
+3. The score is gain / straight-line distance from the robot (metres, at least
+   ``min_distance_m``); the goal is the maximum (ties: the nearer). ``distance="path_cost"``
+   divides by the navigator path cost instead.
+
+**variant="raycast"** (this package's earlier MapEx-style planner): frontier pieces of the
+library's 4-neighbour frontier within ``2 * merge_radius_m`` form one region (at least
+``min_region_cells`` = 3 cells), goal = the snapped centroid; the gain is the summed variance of
+the unknown cells hit by the env's own lidar model (``num_beams`` beams) cast on the mean
+prediction; score = gain / path cost (``distance="straight_line"`` selectable).
+
+**Ensemble.** MapEx's ensemble is 3 LaMa models trained on different subsets of the training
+floors. ``senseexpo-bench --mapex-predictor a.pt b.pt c.pt`` (or ``a.pt,b.pt,c.pt``) gives the
+planner that ensemble (run.json records the members and ``uncertainty: ensemble``). To train
+three LaMa-S members on disjoint thirds of the KTH XML training floors (the test floors under
+``kth/grids`` are excluded by ``senseexpo-dataset --split train`` itself)::
+
+    python - <<'PY'
+    from pathlib import Path
+    from senseexpo_gym.loaders import kth_xml_training_floors
+    from senseexpo_gym.loaders.collections import data_root
+    floors = kth_xml_training_floors()  # the test floors are already left out
+    stems = sorted({p.stem for p in floors})  # one floor name can be filed under two buildings: split by name
+    for k in range(3):
+        root = Path(f"mapex-subset-{k}/kth")
+        root.mkdir(parents=True, exist_ok=True)
+        (root / "grids").symlink_to(data_root(None) / "kth" / "grids")  # so the test-floor rule still applies
+        for floor in (p for p in floors if stems.index(p.stem) % 3 == k):  # disjoint thirds of the floor names
+            (root / "xml" / floor.parent.name).mkdir(parents=True, exist_ok=True)
+            (root / "xml" / floor.parent.name / floor.name).symlink_to(floor.resolve())
+    PY
+    for k in 0 1 2; do
+      senseexpo-dataset --split train --samples 20000 --seed $k --data-root mapex-subset-$k --out datasets/lama-subset-$k
+      senseexpo-train --arch lama-s --data datasets/lama-subset-$k --seed $k --out weights/lama_s_subset_$k.pt
+    done
+    senseexpo-bench --maps kth --policies mapex --mapex-predictor weights/lama_s_subset_{0,1,2}.pt
+
+(``senseexpo-dataset`` has no floor-subset flag; its ``--data-root`` pointed at a folder of
+symlinks does the same.) Without an ensemble the fallback above is used and recorded.
+
+**Remaining differences from castacks/MapEx** (variant ``"mapex"``):
+
+* Predictor: MapEx runs (big-)LaMa on the whole padded map at once; here the members predict
+  ``window_cells`` tiles of the observed map (the env's window encoding), so context does not
+  cross tile borders. The default member is this package's LaMa-S, and without three
+  subset-trained checkpoints the variance is MC dropout / Bernoulli, not an ensemble.
+* Variance: population variance (``ddof=0``); MapEx's ``torch.var`` is the unbiased one,
+  ``K / (K - 1)`` times larger, which does not change which frontier wins.
+* Prediction freshness: MapEx predicts at every goal selection; here the prediction is at
+  most ``refresh_every_steps`` steps old (newly observed cells never count as unknown: the
+  gain reads the current observed map).
+* Visibility: MapEx grows the hit-point polygon by one cell and flood-fills its interior; here
+  the polygon is filled with its boundary (<= 1 cell difference along the boundary). Rays stop
+  at the map border; MapEx pads the map with 500 unknown cells and rays may run into the
+  padding's predictions. Rays are 250 over [0, 2 pi) (MapEx: ``linspace(0, 2 pi, 250)``, whose
+  first and last ray coincide). MapEx's ray stops at a single cell with mean >= 0.8 (its
+  accumulated hit probability is reset per cell); so does this one.
+* Distance: MapEx divides by the pixel distance and never scores goals within 1 m (it rejects
+  them); here the metres distance is clamped to ``min_distance_m`` = 1 m, and ties go to the
+  nearer goal (MapEx: first region in label order).
+* Small regions: MapEx ends the mission when no frontier region of more than 10 cells is left
+  (e.g. at a start in a corridor narrower than about 1 m: MRPB ``narrow_graph``); here regions of
+  at least ``fallback_region_cells`` = 3 cells are used then (``fallback_region_cells=None``: MapEx's rule).
+* Goal cell: MapEx's region centre may be any member, and a centre that is impassable or
+  unreachable is dropped; here the goal must be reachable under the navigator's inflated cost
+  map (robot radius), so the nearest allowed member stands in for an impassable centre.
+* Commitment: MapEx keeps its goal until the robot is within 1 m of it or it becomes
+  impassable, and re-scores all frontiers each time. Here the shared commitment rule of
+  :class:`~senseexpo_gym.policies.base.ExplorationPolicy` applies: a goal is also dropped when
+  none of its region's cells is a frontier any more, when the env reports it reached
+  (its own tolerance) or unreachable, after ``max_blocked_steps`` blocked steps or
+  ``goal_timeout_steps``; given-up goals are blacklisted (MapEx has no blacklist).
+* Navigation: MapEx's A* (4-connected, distance-transform costs, unknown as free, 3-cell
+  dilation) moves 3 path cells per step; here the env's navigator and robot model move.
 """
 
 from __future__ import annotations
@@ -27,40 +115,73 @@ import sys
 from dataclasses import dataclass
 from typing import Any, Iterator, Sequence
 
+import cv2
 import numba
 import numpy as np
 
 from senseexpo_gym.core.belief import BeliefMap, encode_window_into
-from senseexpo_gym.core.frontiers import frontier_mask
+from senseexpo_gym.core.frontiers import frontier_mask, regions_of_mask
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
 from senseexpo_gym.core.planner_view import PlannerView
 from senseexpo_gym.errors import ConfigError
 from senseexpo_gym.policies.base import ExplorationPolicy, FrontierGoal, FrontierRegionConfig, is_real, region_goal_cells
 from senseexpo_gym.policies.path_costs import best_gain_per_cost
+from senseexpo_gym.policies.visibility import visible_unknown_sums
 from senseexpo_gym.predictors.base import Predictor
 from senseexpo_gym.sensors.lidar import Lidar, LidarConfig
 
 TORCH_MODULE_ATTRIBUTES = ("model", "network", "net", "module")
+#: ``MapExConfig.variant``: MapEx's own scoring, or this package's earlier raycast planner.
+VARIANTS = ("mapex", "raycast")
+#: ``MapExConfig.distance``: what divides the information gain.
+DISTANCES = ("straight_line", "path_cost")
+#: ``MapExConfig.uncertainty``: how the per-cell variance is obtained ("auto" picks as the module docstring says).
+UNCERTAINTIES = ("auto", "ensemble", "mc_dropout", "bernoulli")
+#: MapEx keeps frontier regions of more than 10 cells.
+MAPEX_MIN_REGION_CELLS = 11
+RAYCAST_MIN_REGION_CELLS = 3
+_VARIANT_DISTANCE = {"mapex": "straight_line", "raycast": "path_cost"}
+_VARIANT_MIN_REGION_CELLS = {"mapex": MAPEX_MIN_REGION_CELLS, "raycast": RAYCAST_MIN_REGION_CELLS}
+#: Tiles per predictor call (bounds the memory of a refresh on big maps).
+TILE_BATCH = 16
 
 
 @dataclass(frozen=True)
 class MapExConfig(FrontierRegionConfig):
-    """Settings of :class:`MapExPolicy` (plus ``min_region_cells`` and the shared commitment settings).
+    """Settings of :class:`MapExPolicy` (plus the shared commitment settings).
 
     Attributes:
+        variant: ``"mapex"`` (MapEx's frontier regions, visibility-region gain, straight-line
+            distance) or ``"raycast"`` (the earlier lidar-raycast planner); see the module docstring.
+        min_region_cells: frontier regions with fewer cells are ignored; None = the variant's
+            (11, i.e. MapEx's "more than 10", for ``"mapex"``; 3 for ``"raycast"``).
+        fallback_region_cells: ``"mapex"`` only: when no region of ``min_region_cells`` has a
+            reachable goal, regions of at least this many cells are the candidates (MapEx ends
+            the mission there instead: None does so too, the policy is then done).
+        distance: ``"straight_line"`` or ``"path_cost"`` divides the gain; None = the variant's
+            (straight line for ``"mapex"``, as MapEx; path cost for ``"raycast"``).
+        uncertainty: ``"auto"``, ``"ensemble"`` (needs >= 2 predictors), ``"mc_dropout"`` (one torch
+            predictor with dropout) or ``"bernoulli"``; a named method that cannot be used raises.
         window_cells: side of the square tiles fed to the predictors (cells; the env's default 256).
         refresh_every_steps: recompute the global prediction when at least this many env steps passed.
+        cache_tiles: on a refresh, re-predict only the tiles whose observed content changed.
         mc_dropout_samples: Monte-Carlo dropout passes when a single torch predictor with dropout is given.
-        occupied_threshold: an unknown cell blocks the information-gain rays when its mean occupancy is at least this.
-        num_beams: rays cast from each frontier centre (over 360 degrees).
+        occupied_threshold: an unknown cell blocks the visibility rays when its mean occupancy is at least this.
+        num_beams: rays cast from each frontier goal (over 360 degrees; MapEx: 250).
         sensor_range_m: ray length in metres; None = the env's lidar range (``PlannerView.sensor_range_m``).
         min_distance_m: the distance that divides the gain is at least this (metres), so goals at the robot do not blow up.
-        merge_radius_m: frontier pieces within about twice this distance (metres) form one candidate,
-            so the fragments beam gaps leave along one boundary cost one raycast, not dozens.
+        merge_radius_m: ``"raycast"`` only: frontier pieces within about twice this distance (metres)
+            form one candidate.
     """
 
+    min_region_cells: int | None = None
+    variant: str = "mapex"
+    fallback_region_cells: int | None = RAYCAST_MIN_REGION_CELLS
+    distance: str | None = None
+    uncertainty: str = "auto"
     window_cells: int = 256
     refresh_every_steps: int = 10
+    cache_tiles: bool = True
     mc_dropout_samples: int = 3
     occupied_threshold: float = 0.8
     num_beams: int = 250
@@ -68,8 +189,30 @@ class MapExConfig(FrontierRegionConfig):
     min_distance_m: float = 1.0
     merge_radius_m: float = 0.5
 
+    @property
+    def region_cells(self) -> int:
+        """The minimum frontier-region size in effect (``min_region_cells`` or the variant's)."""
+        return self.min_region_cells if self.min_region_cells is not None else _VARIANT_MIN_REGION_CELLS[self.variant]
+
+    @property
+    def distance_mode(self) -> str:
+        """The distance in effect (``distance`` or the variant's)."""
+        return self.distance if self.distance is not None else _VARIANT_DISTANCE[self.variant]
+
     def _check(self, name: str, value: Any) -> str | None:
-        if name in ("window_cells", "refresh_every_steps", "num_beams") and not (isinstance(value, int) and value >= 1):
+        if name == "min_region_cells" and value is None:
+            return None
+        if name == "fallback_region_cells" and value is not None and not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+            return "must be None or an integer >= 1"
+        if name == "variant" and value not in VARIANTS:
+            return f"must be one of {VARIANTS}"
+        if name == "distance" and value is not None and value not in DISTANCES:
+            return f"must be None or one of {DISTANCES}"
+        if name == "uncertainty" and value not in UNCERTAINTIES:
+            return f"must be one of {UNCERTAINTIES}"
+        if name == "cache_tiles" and not isinstance(value, bool):
+            return "must be a bool"
+        if name in ("window_cells", "refresh_every_steps", "num_beams") and not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
             return "must be an integer >= 1"
         if name == "mc_dropout_samples" and not (isinstance(value, int) and value >= 2):
             return "must be an integer >= 2 (a variance needs two samples)"
@@ -86,16 +229,70 @@ class MapExConfig(FrontierRegionConfig):
 
 @dataclass(frozen=True, eq=False)
 class GlobalPrediction:
-    """Ensemble statistics over the whole map: mean occupancy and its variance, float32 (H, W)."""
+    """Ensemble statistics over the whole map: mean occupancy and its variance, float32 (H, W).
+
+    ``tiles_predicted`` is how many tiles this refresh re-predicted (all of them without a tile cache).
+    """
 
     mean: np.ndarray
     variance: np.ndarray
     step: int
     method: str  # "ensemble", "mc_dropout" or "bernoulli"
+    tiles_predicted: int = 0
+
+
+def resolve_uncertainty(predictors: Sequence[Predictor], requested: str = "auto") -> str:
+    """The variance method ``MapExPolicy`` uses for these predictors ("ensemble", "mc_dropout" or "bernoulli").
+
+    A :class:`ConfigError` when ``requested`` cannot be honoured (an ensemble of one predictor,
+    MC dropout without a torch module with dropout, a fallback with several predictors).
+    """
+    if requested not in UNCERTAINTIES:
+        raise ConfigError(f"uncertainty must be one of {UNCERTAINTIES}, got {requested!r}")
+    if len(predictors) >= 2:
+        if requested not in ("auto", "ensemble"):
+            raise ConfigError(f"uncertainty {requested!r} needs a single predictor, got an ensemble of {len(predictors)}")
+        return "ensemble"
+    if requested == "ensemble":
+        raise ConfigError("uncertainty 'ensemble' needs at least two predictors (e.g. --mapex-predictor a.pt b.pt c.pt)")
+    has_dropout = _torch_module_with_dropout(predictors[0]) is not None
+    if requested == "mc_dropout" and not has_dropout:
+        raise ConfigError(f"uncertainty 'mc_dropout' needs a torch predictor with dropout layers, got {getattr(predictors[0], 'name', predictors[0])!r}")
+    if requested == "auto":
+        return "mc_dropout" if has_dropout else "bernoulli"
+    return requested
+
+
+def mapex_frontier_mask(observed: np.ndarray) -> np.ndarray:
+    """(H, W) bool: MapEx's frontier cells, observed FREE cells with an UNKNOWN cell among their 8 neighbours."""
+    observed = np.asarray(observed)
+    unknown = (observed == UNKNOWN).view(np.uint8)
+    near_unknown = cv2.dilate(unknown, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    return (observed == FREE) & (near_unknown > 0)
+
+
+def mapex_region_goals(observed: np.ndarray, allowed: np.ndarray, min_region_cells: int = MAPEX_MIN_REGION_CELLS) -> list[tuple[tuple[int, int], np.ndarray]]:
+    """MapEx's candidates: for each 8-connected frontier region of at least ``min_region_cells``, (goal cell, members).
+
+    The goal is the member nearest the region's mean (row-major first on ties, as MapEx's
+    ``argmin``), or the nearest member in ``allowed`` when that one is not; regions without
+    an allowed member are left out.
+    """
+    regions = regions_of_mask(mapex_frontier_mask(observed), int(min_region_cells))
+    out = []
+    for centroid, members in zip(regions.centroids_rc, regions.all_members_rc()):
+        d2 = ((members - centroid[None, :]) ** 2).sum(axis=1)
+        order = np.argsort(d2, kind="stable")
+        ok = allowed[members[order, 0], members[order, 1]]
+        if not ok.any():
+            continue
+        best = members[order[int(np.argmax(ok))]]
+        out.append(((int(best[0]), int(best[1])), members))
+    return out
 
 
 class MapExPolicy(ExplorationPolicy):
-    """Goes to the frontier whose view of unknown space carries the most ensemble variance per metre of travel."""
+    """Goes to the frontier whose view of unknown space carries the most ensemble variance per metre."""
 
     name = "mapex"
 
@@ -104,16 +301,20 @@ class MapExPolicy(ExplorationPolicy):
         if not members or not all(isinstance(p, Predictor) for p in members):
             raise ConfigError(f"MapExPolicy needs one Predictor or a non-empty sequence of them, got {predictors!r}")
         self.predictors = members
-        super().__init__(config or MapExConfig())
+        config = config or MapExConfig()
+        #: The variance method in use: "ensemble", "mc_dropout" or "bernoulli".
+        self.uncertainty_method = resolve_uncertainty(members, config.uncertainty)
+        self.tiles_predicted_total = 0
+        super().__init__(config)
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
         self.prediction: GlobalPrediction | None = None
+        self._tile_cache: _TileCache | None = None
 
     # ------------------------------------------------------------------ goal selection
     def select_goal(self, view: PlannerView, allowed: np.ndarray) -> FrontierGoal | None:
-        merge_cells = int(round(self.config.merge_radius_m / view.resolution_m))
-        candidates = region_goal_cells(view, allowed, self.config.min_region_cells, merge_cells)
+        candidates = self.candidates(view, allowed)
         if not candidates:
             return None
         prediction = self.global_prediction(view)
@@ -125,72 +326,135 @@ class MapExPolicy(ExplorationPolicy):
         cell, members = candidates[best]
         return FrontierGoal(cell_rc=cell, members_rc=members, score=score, source="observed")
 
-    def best_target(self, view: PlannerView, prediction: GlobalPrediction, targets_rc: np.ndarray) -> tuple[int, float] | None:
-        """(index, score) of the target maximising gain / max(path cost, ``min_distance_m``), None when none is reachable.
+    def candidates(self, view: PlannerView, allowed: np.ndarray) -> list[tuple[tuple[int, int], np.ndarray]]:
+        """The variant's frontier regions as (goal cell, member cells), goal cells in ``allowed``."""
+        if self.config.variant == "mapex":
+            found = mapex_region_goals(view.observed, allowed, self.config.region_cells)
+            fallback = self.config.fallback_region_cells
+            if not found and fallback is not None and fallback < self.config.region_cells:
+                found = mapex_region_goals(view.observed, allowed, fallback)
+            return found
+        merge_cells = int(round(self.config.merge_radius_m / view.resolution_m))
+        return region_goal_cells(view, allowed, self.config.region_cells, merge_cells)
 
-        Every target's gain is raycast; the path costs come from one Dijkstra that stops as soon
-        as no farther target can beat the best score (:func:`best_gain_per_cost`).
+    def best_target(self, view: PlannerView, prediction: GlobalPrediction, targets_rc: np.ndarray) -> tuple[int, float] | None:
+        """(index, score) of the target maximising gain / max(distance, ``min_distance_m``), None when none is reachable.
+
+        Straight-line distance: every target is scored, ties go to the nearer one. Path cost:
+        one Dijkstra that stops as soon as no farther target can beat the best score
+        (:func:`best_gain_per_cost`).
         """
-        gains = self.information_gains(view, prediction, targets_rc)
-        best = best_gain_per_cost(view.cost_weights, view.robot_cell, view.resolution_m, targets_rc, gains, self.config.min_distance_m)
-        return None if best is None else (best[0], best[2])
+        targets = np.asarray(targets_rc, dtype=np.int64).reshape(-1, 2)
+        if targets.shape[0] == 0:
+            return None
+        gains = self.information_gains(view, prediction, targets)
+        if self.config.distance_mode == "path_cost":
+            best = best_gain_per_cost(view.cost_weights, view.robot_cell, view.resolution_m, targets, gains, self.config.min_distance_m)
+            return None if best is None else (best[0], best[2])
+        distance_m = np.hypot(*(targets - np.asarray(view.robot_cell)[None, :]).T) * view.resolution_m
+        scores = gains / np.maximum(distance_m, self.config.min_distance_m)
+        index = int(np.lexsort((distance_m, -scores))[0])  # highest score, then nearest
+        return index, float(scores[index])
 
     def frontier_cells(self, observed: np.ndarray, predicted: np.ndarray, source: str) -> np.ndarray:
-        return frontier_mask(observed)
+        return mapex_frontier_mask(observed) if self.config.variant == "mapex" else frontier_mask(observed)
 
     # ------------------------------------------------------------------ global prediction
     def global_prediction(self, view: PlannerView) -> GlobalPrediction:
-        """The cached ensemble mean / variance, recomputed when stale (see ``refresh_every_steps``) or for a new map."""
+        """The cached ensemble mean / variance, refreshed when stale (see ``refresh_every_steps``) or for a new map."""
         cached = self.prediction
         if cached is None or cached.mean.shape != view.shape or view.step - cached.step >= self.config.refresh_every_steps or view.step < cached.step:
             self.prediction = self._predict_global(view)
         return self.prediction
 
     def _predict_global(self, view: PlannerView) -> GlobalPrediction:
-        tiles, centres = self._encode_tiles(view.observed)
-        if len(self.predictors) >= 2:
-            samples = [p(tiles) for p in self.predictors]
-            method = "ensemble"
-        else:
-            module = _torch_module_with_dropout(self.predictors[0])
-            if module is not None:
-                with _DropoutForcedOn(module):
-                    samples = [self.predictors[0](tiles) for _ in range(self.config.mc_dropout_samples)]
-                method = "mc_dropout"
-            else:
-                samples = [self.predictors[0](tiles)]
-                method = "bernoulli"
-        stack = np.stack([self._assemble(view.shape, s, centres) for s in samples])
-        mean = stack.mean(axis=0)
-        variance = stack.var(axis=0) if method != "bernoulli" else mean * (1.0 - mean)
+        """A refresh: re-predict the tiles whose observed content changed (every tile without a valid cache)."""
         observed = view.observed
-        mean[observed == FREE] = 0.0
-        mean[observed == OCCUPIED] = 1.0
-        variance[observed != UNKNOWN] = 0.0
-        return GlobalPrediction(mean.astype(np.float32), variance.astype(np.float32), view.step, method)
-
-    def _encode_tiles(self, observed: np.ndarray) -> tuple[np.ndarray, list[tuple[int, int]]]:
+        origins = self._tile_origins(observed.shape)
         s = self.config.window_cells
-        centres = [(r0 + s // 2, c0 + s // 2) for r0 in range(0, observed.shape[0], s) for c0 in range(0, observed.shape[1], s)]
+        cache = self._tile_cache if self.config.cache_tiles else None
+        if cache is not None and cache.observed.shape == observed.shape:
+            changed = [i for i, (r0, c0) in enumerate(origins)
+                       if not np.array_equal(observed[r0 : r0 + s, c0 : c0 + s], cache.observed[r0 : r0 + s, c0 : c0 + s])]
+            mean, variance = cache.mean.copy(), cache.variance.copy()  # earlier GlobalPredictions stay as they were
+        else:
+            changed = list(range(len(origins)))
+            mean, variance = np.empty(observed.shape, np.float32), np.empty(observed.shape, np.float32)
+        for start in range(0, len(changed), TILE_BATCH):
+            batch = changed[start : start + TILE_BATCH]
+            tiles, _ = self._encode_tiles(observed, batch)
+            samples = self._sample(tiles)
+            for j, i in enumerate(batch):
+                self._write_tile(observed, origins[i], samples[:, j], mean, variance)
+        self.tiles_predicted_total += len(changed)
+        if self.config.cache_tiles:
+            self._tile_cache = _TileCache(observed.copy(), mean, variance)
+        return GlobalPrediction(mean, variance, view.step, self.uncertainty_method, len(changed))
+
+    def _sample(self, tiles: np.ndarray) -> np.ndarray:
+        """(K, n, S, S) float32 occupancy samples of the tiles: one per member, per dropout pass, or the single prediction."""
+        method = self.uncertainty_method
+        if method == "ensemble":
+            return np.stack([p(tiles) for p in self.predictors])
+        if method == "mc_dropout":
+            with _DropoutForcedOn(_torch_module_with_dropout(self.predictors[0])):
+                return np.stack([self.predictors[0](tiles) for _ in range(self.config.mc_dropout_samples)])
+        return self.predictors[0](tiles)[None]
+
+    def _write_tile(self, observed: np.ndarray, origin: tuple[int, int], samples: np.ndarray, mean: np.ndarray, variance: np.ndarray) -> None:
+        """Mean / variance of one tile's (K, S, S) samples into the whole-map arrays; observed cells are certain."""
+        r0, c0 = origin
+        h, w = observed.shape
+        s = self.config.window_cells
+        hh, ww = min(s, h - r0), min(s, w - c0)
+        block = samples[:, :hh, :ww].astype(np.float64)
+        m = block.mean(axis=0)
+        v = block.var(axis=0) if self.uncertainty_method != "bernoulli" else m * (1.0 - m)
+        obs = observed[r0 : r0 + hh, c0 : c0 + ww]
+        m[obs == FREE] = 0.0
+        m[obs == OCCUPIED] = 1.0
+        v[obs != UNKNOWN] = 0.0
+        mean[r0 : r0 + hh, c0 : c0 + ww] = m
+        variance[r0 : r0 + hh, c0 : c0 + ww] = v
+
+    def _tile_origins(self, shape: tuple[int, int]) -> list[tuple[int, int]]:
+        s = self.config.window_cells
+        return [(r0, c0) for r0 in range(0, shape[0], s) for c0 in range(0, shape[1], s)]
+
+    def _encode_tiles(self, observed: np.ndarray, indices: Sequence[int] | None = None) -> tuple[np.ndarray, list[tuple[int, int]]]:
+        """The (n, 3, S, S) predictor inputs of the tiles ``indices`` (row-major tile order; None = all) and their centres."""
+        s = self.config.window_cells
+        origins = self._tile_origins(observed.shape)
+        picked = origins if indices is None else [origins[i] for i in indices]
+        centres = [(r0 + s // 2, c0 + s // 2) for r0, c0 in picked]
         tiles = np.empty((len(centres), 3, s, s), dtype=np.float32)
         for tile, centre in zip(tiles, centres):
             encode_window_into(observed, centre, tile)
         return tiles, centres
 
-    def _assemble(self, shape: tuple[int, int], tile_probs: np.ndarray, centres: list[tuple[int, int]]) -> np.ndarray:
-        s = self.config.window_cells
-        h, w = shape
-        out = np.empty(shape, dtype=np.float64)
-        for probs, (r, c) in zip(tile_probs, centres):
-            r0, c0 = r - s // 2, c - s // 2
-            out[r0 : min(r0 + s, h), c0 : min(c0 + s, w)] = probs[: min(s, h - r0), : min(s, w - c0)]
-        return out
-
     # ------------------------------------------------------------------ information gain
     def information_gains(self, view: PlannerView, prediction: GlobalPrediction, targets_rc: np.ndarray) -> np.ndarray:
-        """(n,) summed variance of the still-unknown cells visible from each target cell (rays on the mean prediction)."""
-        return _GainCaster(view, prediction, self.config).gains(np.asarray(targets_rc, dtype=np.int64).reshape(-1, 2))
+        """(n,) summed variance of the still-unknown cells each target cell would see (see the variant)."""
+        targets = np.asarray(targets_rc, dtype=np.int64).reshape(-1, 2)
+        if self.config.variant == "raycast":
+            return _GainCaster(view, prediction, self.config).gains(targets)
+        range_cells = (self.config.sensor_range_m or view.sensor_range_m) / view.resolution_m
+        return visible_unknown_sums(self.blocking_cells(view, prediction), view.observed, prediction.variance, targets,
+                                    range_cells, self.config.num_beams)
 
+    def blocking_cells(self, view: PlannerView, prediction: GlobalPrediction) -> np.ndarray:
+        """(H, W) bool: cells that stop a visibility ray (observed OCCUPIED, or unknown with mean >= ``occupied_threshold``)."""
+        observed = view.observed
+        return (observed == OCCUPIED) | ((observed == UNKNOWN) & (prediction.mean >= self.config.occupied_threshold))
+
+
+@dataclass(frozen=True, eq=False)
+class _TileCache:
+    """The observed map at the last refresh and the whole-map statistics then (rewritten tile by tile)."""
+
+    observed: np.ndarray
+    mean: np.ndarray
+    variance: np.ndarray
 
 class _GainCaster:
     """The env's lidar on the mean prediction: what each target cell would see, and the variance it would resolve."""
