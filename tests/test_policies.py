@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, Pose
-from senseexpo_gym.core.planner_view import PlannerView
+from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN
 from senseexpo_gym.errors import ConfigError
 from senseexpo_gym.policies import (
     MapExConfig, MapExPolicy, NearestFrontierPolicy, RandomFrontierPolicy, SenseExpoFrontierConfig,
@@ -16,21 +15,11 @@ from senseexpo_gym.policies import (
 from senseexpo_gym.policies.path_costs import best_gain_per_cost, path_cost_field_m, path_costs_to_m, reachable_mask
 from senseexpo_gym.predictors.base import Predictor
 from senseexpo_gym.predictors.heuristic import UniformPredictor
-from senseexpo_gym.robot.costmap import InflatedCostMap
-
-RES_M = 0.1
+from scenes import RES_M, planner_view
 
 
 def make_view(observed, predicted=None, robot_rc=(5, 5), sensor_range_m=4.0, step=0, unknown_cost=2.0):
-    """A PlannerView over a hand-built belief with the navigator's real inflated cost map (robot radius 0.2 m)."""
-    observed = np.asarray(observed, dtype=np.uint8)
-    if predicted is None:
-        predicted = np.where(observed == FREE, 0.0, np.where(observed == OCCUPIED, 1.0, 0.5)).astype(np.float32)
-    costmap = InflatedCostMap(observed.shape, RES_M, 0.2, unknown_cost=unknown_cost)
-    costmap.full_update(observed)
-    h = observed.shape[0]
-    pose = Pose((robot_rc[1] + 0.5) * RES_M, (h - robot_rc[0] - 0.5) * RES_M, 0.0)
-    return PlannerView(observed, np.asarray(predicted, np.float32), costmap.weights, pose, RES_M, (0.0, 0.0), sensor_range_m, 0.2, step)
+    return planner_view(observed, predicted, robot_rc, sensor_range_m, step, unknown_cost)
 
 
 def info_for(view, **flags):
@@ -44,13 +33,16 @@ def goal_cell(policy, view, **flags):
 
 
 # ---------------------------------------------------------------------- SenseExpo (Algorithm 1)
+ALGORITHM1 = SenseExpoFrontierConfig(variant="algorithm1")
+
+
 def test_senseexpo_frontier_points_are_observed_free_next_to_predicted_uncertain():
     rng = np.random.default_rng(3)
     observed = rng.choice(np.array([FREE, UNKNOWN, OCCUPIED], np.uint8), size=(30, 30), p=[0.5, 0.4, 0.1])
     predicted = rng.choice(np.array([0.0999, 0.10, 0.5, 0.90, 0.9001], np.float32), size=(30, 30))
     predicted[observed == FREE] = 0.0
     predicted[observed == OCCUPIED] = 1.0
-    policy = SenseExpoFrontierPolicy()
+    policy = SenseExpoFrontierPolicy(ALGORITHM1)
     got = policy.frontier_points(observed, predicted)
     expected = np.zeros_like(got)
     for r in range(30):
@@ -77,7 +69,7 @@ def two_frontier_scene(predicted_far=0.5, predicted_near=0.5):
 
 def test_senseexpo_clusters_utilities_and_argmax():
     view = two_frontier_scene()
-    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(distance_weight_m2_per_m=0.01))
+    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(variant="algorithm1", distance_weight_m2_per_m=0.01))
     clusters = policy.cluster(view, policy.frontier_points(view.observed, view.predicted), 3)
     assert len(clusters.members_rc) == 2
     by_size = np.argsort(clusters.sizes_m2)
@@ -94,19 +86,19 @@ def test_senseexpo_clusters_utilities_and_argmax():
     assert clusters.utilities[far] > clusters.utilities[near]
     assert goal_cell(policy, view) == (20, 59)  # centroid (19.5, 59) rounds to row 20 (half up)
     # ... while w = 0.1 makes the travel dominate -> near wins.
-    near_policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(distance_weight_m2_per_m=0.1))
+    near_policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(variant="algorithm1", distance_weight_m2_per_m=0.1))
     assert goal_cell(near_policy, view) == (5, 2)
 
 
 def test_senseexpo_ignores_frontiers_predicted_confident_and_falls_back_to_observed():
     # The far frontier is predicted confidently free: only the near one is a SenseExpo frontier.
     view = two_frontier_scene(predicted_far=0.05)
-    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(distance_weight_m2_per_m=0.0))
+    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(variant="algorithm1", distance_weight_m2_per_m=0.0))
     assert goal_cell(policy, view) == (5, 2)
     assert policy.goal.source == "predicted"
     # Every frontier predicted confidently (free / obstacle): no predicted frontier, observed ones remain.
     view = two_frontier_scene(predicted_far=0.05, predicted_near=0.95)
-    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(distance_weight_m2_per_m=0.0))
+    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(variant="algorithm1", distance_weight_m2_per_m=0.0))
     assert not policy.frontier_points(view.observed, view.predicted).any()
     assert goal_cell(policy, view) == (20, 59)  # the largest observed cluster
     assert policy.goal.source == "observed" and not policy.done
@@ -119,9 +111,9 @@ def test_senseexpo_predicted_free_region_reading_reaches_into_predicted_free_spa
     predicted = np.where(observed == FREE, 0.0, np.where(observed == OCCUPIED, 1.0, 0.5)).astype(np.float32)
     predicted[2:28, 20:40] = 0.02  # the predictor calls the next 2 m free
     view = make_view(observed, predicted, robot_rc=(15, 5))
-    observed_reading = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(dbscan_eps_m=0.3))
+    observed_reading = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(variant="algorithm1", dbscan_eps_m=0.3))
     assert not observed_reading.frontier_points(observed, predicted).any()  # boundary free/uncertain is at col 39
-    predicted_reading = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(free_region="predicted"))
+    predicted_reading = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(variant="algorithm1", free_region="predicted"))
     points = predicted_reading.frontier_points(observed, predicted)
     assert set(np.argwhere(points)[:, 1]) == {39}
     assert goal_cell(predicted_reading, view)[1] == 39
@@ -135,7 +127,7 @@ def test_senseexpo_centroid_in_an_obstacle_snaps_to_the_nearest_reachable_member
     observed[10:27, 10:27] = OCCUPIED  # unknown L of width 3 along the block's right and bottom sides
     predicted = np.where(observed == FREE, 0.0, np.where(observed == OCCUPIED, 1.0, 0.5)).astype(np.float32)
     view = make_view(observed, predicted, robot_rc=(35, 35))
-    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(dbscan_eps_m=0.3))
+    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(variant="algorithm1", dbscan_eps_m=0.3))
     clusters = policy.cluster(view, policy.frontier_points(observed, predicted), 3)
     assert len(clusters.members_rc) == 1
     centroid = clusters.centroids_rc[0]
@@ -250,7 +242,7 @@ def test_mapex_prefers_the_frontier_facing_high_variance_unknown_space():
     agree = np.full((32, 64), 0.5, np.float32)
     right = agree.copy()
     right[:, 58:62] = 0.2  # the members disagree only right of the right frontier (within its 2.5 m)
-    policy = MapExPolicy([FixedPredictor(agree), FixedPredictor(right)], MapExConfig(window_cells=32))
+    policy = MapExPolicy([FixedPredictor(agree), FixedPredictor(right)], MapExConfig(window_cells=32, variant="raycast"))  # mapex variant: tests/test_mapex.py
     assert goal_cell(policy, view) == (16, 39)
     assert policy.prediction.method == "ensemble"
     np.testing.assert_allclose(policy.prediction.variance[5, 59], np.var([0.5, 0.2]), rtol=1e-5)
@@ -258,7 +250,7 @@ def test_mapex_prefers_the_frontier_facing_high_variance_unknown_space():
     assert gains[0] == 0 and gains[1] > 0
     left = agree.copy()
     left[:, 2:6] = 0.2  # mirrored: the left frontier wins although the right one is nearer
-    policy = MapExPolicy([FixedPredictor(agree), FixedPredictor(left)], MapExConfig(window_cells=32))
+    policy = MapExPolicy([FixedPredictor(agree), FixedPredictor(left)], MapExConfig(window_cells=32, variant="raycast"))
     assert goal_cell(policy, view) == (16, 24)
 
 
@@ -271,7 +263,7 @@ def test_mapex_selection_equals_brute_force_gain_per_path_cost():
     rng = np.random.default_rng(2)
     for trial in range(5):
         members = [FixedPredictor(rng.uniform(0.0, 0.7, size=(40, 80)).astype(np.float32)) for _ in range(3)]
-        policy = MapExPolicy(members, MapExConfig(window_cells=32, sensor_range_m=1.0 + trial, min_distance_m=0.5))
+        policy = MapExPolicy(members, MapExConfig(window_cells=32, sensor_range_m=1.0 + trial, min_distance_m=0.5, variant="raycast"))
         prediction = policy.global_prediction(view)
         gains = policy.information_gains(view, prediction, targets)
         costs = path_costs_to_m(view.cost_weights, view.robot_cell, RES_M, targets)

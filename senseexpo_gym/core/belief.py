@@ -11,7 +11,9 @@ Two (H, W) layers in the ground-truth grid's frame:
   is never marked free.
 * ``predicted`` - float32 occupancy probabilities: 0.5 where nothing is known, the newest local
   prediction where one was fused (:func:`fuse_newest_prediction`), and certain (0.0 free,
-  1.0 occupied) wherever a cell is observed.
+  1.0 occupied) wherever a cell is observed. ``was_predicted`` marks the cells any fused
+  prediction covered, so a never-predicted cell (prior 0.5) is not mistaken for a cell the
+  predictor called uncertain; ``prediction_count`` counts the fusions.
 
 Counters kept incrementally (never a full-map pass per step): observed cells, observed
 coverage-region cells, and coverage-region cells that are *predicted free* (probability below
@@ -114,6 +116,9 @@ class BeliefMap:
         self._observed_view.setflags(write=False)
         self._predicted_view = self._predicted.view()
         self._predicted_view.setflags(write=False)
+        self._was_predicted = np.empty((h, w), dtype=bool)
+        self._was_predicted_view = self._was_predicted.view()
+        self._was_predicted_view.setflags(write=False)
         self.reset()
 
     @classmethod
@@ -127,6 +132,8 @@ class BeliefMap:
         """Forget everything (all UNKNOWN, prior 0.5), reusing the buffers."""
         self._observed.fill(UNKNOWN)
         self._predicted.fill(PRIOR_PROBABILITY)
+        self._was_predicted.fill(False)
+        self.prediction_count = 0
         self.observed_cells = 0
         self.observed_coverage_cells = 0
         self.predicted_free_coverage_cells = self.coverage_cells if PRIOR_PROBABILITY < self.free_probability_threshold else 0
@@ -152,6 +159,15 @@ class BeliefMap:
     def predicted(self) -> np.ndarray:
         """(H, W) float32 occupancy probabilities (read-only view)."""
         return self._predicted_view
+
+    @property
+    def was_predicted(self) -> np.ndarray:
+        """(H, W) bool, read-only: True where a local prediction was ever fused (on the map, observed or not).
+
+        Unobserved cells where it is False still hold the 0.5 prior: "never predicted" is not
+        "predicted uncertain", and planners that threshold ``predicted`` should tell them apart.
+        """
+        return self._was_predicted_view
 
     # ------------------------------------------------------------------ scans
     def integrate_scan(self, pose: Pose | Sequence[float], scan: LidarScan) -> BeliefUpdate:
@@ -238,6 +254,8 @@ class BeliefMap:
         thr = self.free_probability_threshold
         before = int(np.count_nonzero((target < thr) & coverage))
         fuse_newest_prediction(target, self._observed[on_map.slices], probabilities[in_window.slices])
+        self._was_predicted[on_map.slices] = True
+        self.prediction_count += 1
         self.predicted_free_coverage_cells += int(np.count_nonzero((target < thr) & coverage)) - before
         return on_map
 

@@ -30,6 +30,9 @@ class PlannerView:
         sensor_range_m: the lidar's maximum range (for information-gain raycasts).
         robot_radius_m: the robot disk's radius.
         step: the time step T of the episode.
+        was_predicted: (H, W) bool, True where a local prediction was ever fused (elsewhere an
+            unobserved cell holds the 0.5 prior, not a prediction); None = not provided.
+        prediction_count: how many local predictions were fused so far (changes when the prediction updates).
     """
 
     observed: np.ndarray
@@ -41,6 +44,8 @@ class PlannerView:
     sensor_range_m: float
     robot_radius_m: float
     step: int = 0
+    was_predicted: np.ndarray | None = None
+    prediction_count: int = 0
 
     _ARRAY_FIELDS = ("observed", "predicted", "cost_weights")
 
@@ -49,8 +54,10 @@ class PlannerView:
         if not isinstance(other, PlannerView):
             return NotImplemented
         arrays_equal = all(np.array_equal(getattr(self, f), getattr(other, f)) for f in self._ARRAY_FIELDS)
-        scalars = ("pose", "resolution_m", "origin_m", "sensor_range_m", "robot_radius_m", "step")
-        return arrays_equal and all(getattr(self, f) == getattr(other, f) for f in scalars)
+        scalars = ("pose", "resolution_m", "origin_m", "sensor_range_m", "robot_radius_m", "step", "prediction_count")
+        masks_equal = (self.was_predicted is None) == (other.was_predicted is None) and (
+            self.was_predicted is None or np.array_equal(self.was_predicted, other.was_predicted))
+        return arrays_equal and masks_equal and all(getattr(self, f) == getattr(other, f) for f in scalars)
 
     __hash__ = None  # type: ignore[assignment]  # holds arrays: not hashable
 

@@ -41,6 +41,7 @@ from senseexpo_gym.envs.overview import BlockOverview
 from senseexpo_gym.envs.rendering import render_episode
 from senseexpo_gym.errors import ActionError, SenseExpoError
 from senseexpo_gym.metrics import ExplorationMetrics
+from senseexpo_gym.predictors.oracle import ground_truth_window
 from senseexpo_gym.predictors.registry import make_predictor
 from senseexpo_gym.robot.body import RobotBody
 from senseexpo_gym.robot.costmap import InflatedCostMap
@@ -164,6 +165,8 @@ class ExplorationEnv(gym.Env):
         """Run the predictor on the window around the robot and fuse it into the global predicted map."""
         centre = self._robot_cell()
         self._belief.local_window_into(centre, self._window_buffer[0])
+        if getattr(self.predictor, "needs_ground_truth", False):  # the benchmark-only oracle (predictors/oracle.py)
+            self.predictor.set_truth_window(ground_truth_window(self.grid.cells, centre, self.config.window_cells))
         probabilities = self.predictor(self._window_buffer)
         window = self._belief.fuse_prediction(centre, probabilities[0])
         if not window.is_empty:
@@ -241,17 +244,23 @@ class ExplorationEnv(gym.Env):
             sensor_range_m=self.config.lidar.max_range_m,
             robot_radius_m=self.config.robot.radius_m,
             step=self._step_count,
+            was_predicted=self._belief.was_predicted,
+            prediction_count=self._belief.prediction_count,
         )
 
     def _info(self, new_coverage_cells: int, exploration_complete: bool) -> dict[str, Any]:
+        """The step's info dict: progress, the metrics of :mod:`senseexpo_gym.metrics`, navigation flags, the planner view."""
         metrics = self._metrics.snapshot()
         nav = self._last_nav
         return {
             "step": self._step_count,
             "map_name": self.grid.name,
             "path_length_m": self._path_length_m,
+            # the measures of senseexpo_gym.metrics (definitions in its docstring); "coverage" = observed coverage
             "coverage": metrics.coverage,
-            "predicted_coverage": metrics.predicted_coverage,
+            "map_coverage": metrics.map_coverage,
+            "map_accuracy": metrics.map_accuracy,
+            "correct_map_coverage": metrics.correct_map_coverage,
             "prediction_accuracy": metrics.prediction_accuracy,
             "occupied_iou": metrics.occupied_iou,
             "new_area_m2": new_coverage_cells * self.grid.resolution_m**2,

@@ -8,7 +8,9 @@ The base class owns the commitment rule shared by all of them: keep the current 
 * the env reports it unreachable (``info["goal_unreachable"]``), or the robot was
   ``info["blocked"]`` for ``max_blocked_steps`` steps in a row, or ``goal_timeout_steps`` passed,
 * it became invalid: its cell is impassable in ``cost_weights``, or none of the frontier cells
-  it stands for is a frontier any more (under the policy's own frontier definition).
+  it stands for is a frontier any more (under the policy's own frontier definition), or
+* the policy's :meth:`ExplorationPolicy._reconsider_goal` hook switches to a better one (the
+  SenseExpo planner does when the prediction updated; the others never do).
 
 Goals that were reached, unreachable, blocked or timed out are *blacklisted*: no later goal is
 placed within ``blacklist_radius_m`` of them in the same episode. This stops a policy from
@@ -23,7 +25,7 @@ import abc
 import math
 import time
 from dataclasses import dataclass, fields
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import cv2
 import numpy as np
@@ -146,13 +148,13 @@ class ExplorationPolicy(abc.ABC):
         view = planner_view_of(info)
         if self._goal is not None:
             self._review_goal(view, info)
+        if self._goal is not None:
+            self._reconsider_goal(view, lambda: self._allowed_mask(view))
         if self._goal is None:
             start = time.perf_counter()
-            self._goal = self.select_goal(view, self._allowed_mask(view))
+            self._set_goal(self.select_goal(view, self._allowed_mask(view)))
             self.last_selection_time_s = time.perf_counter() - start
             self.selections += 1
-            self._goal_steps = 0
-            self._blocked_steps = 0
         if self._goal is None:
             self._done = True
             return view.action_for(view.pose.x_m, view.pose.y_m)
@@ -169,6 +171,16 @@ class ExplorationPolicy(abc.ABC):
         """The policy's frontier mask of (possibly cropped) maps for goals of ``source``, used to re-validate goals."""
 
     # ------------------------------------------------------------------ commitment
+    def _set_goal(self, goal: FrontierGoal | None) -> None:
+        """Commit to ``goal`` (None: none left) and restart its timeout and blocked counters."""
+        self._goal = goal
+        self._goal_steps = 0
+        self._blocked_steps = 0
+
+    def _reconsider_goal(self, view: PlannerView, allowed: Callable[[], np.ndarray]) -> None:
+        """Hook: a policy that re-selects while committed (e.g. when the prediction changed) may call
+        :meth:`_set_goal` here; ``allowed()`` computes the allowed-cells mask on demand. Default: keep the goal."""
+
     def _review_goal(self, view: PlannerView, info: Mapping[str, Any]) -> None:
         """Drop the goal when reached, reported unreachable, blocked, timed out or no longer valid."""
         goal = self._goal

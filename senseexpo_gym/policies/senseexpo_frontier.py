@@ -1,6 +1,30 @@
-"""SenseExpo goal selection (the paper's Algorithm 1): frontiers between observed free and predicted uncertain cells.
+"""SenseExpo goal selection: frontiers scored by the predicted map, in two variants.
 
-Algorithm 1, as implemented here:
+``variant="prediction_gain"`` (the default) uses the prediction where it pays off in exploration:
+
+1. Frontier cells ``F`` = observed FREE cells with a 4-neighbour that is unobserved and *not
+   predicted obstacle* (``p <= obstacle_above``). Every classic frontier counts unless the
+   predictor says a wall lies right behind it; cells never predicted (``PlannerView.was_predicted``
+   False, prior 0.5) count as open, they are not "predicted uncertain".
+2. ``F`` is clustered with DBSCAN (``dbscan_eps_m``, ``dbscan_min_samples``).
+3. *Gain* of a cluster: the predicted free area behind it (m²). A geodesic flood from every
+   cluster's cells through unobserved, not-predicted-obstacle cells, up to ``gain_radius_m``,
+   gives each such cell to the cluster that reaches it first; a cell counts ``1 - p`` (its
+   predicted probability of being free) or ``unpredicted_free_weight`` when never predicted.
+4. *Cost*: the path cost in metres from the robot to the cluster's goal cell over the
+   navigator's cost weights (the cost model every policy uses). The goal cell is the cluster's
+   reachable member nearest its centroid.
+5. *Utility* ``U = gain / max(cost, min_cost_m)`` (``utility="ratio"``, the default: predicted
+   free square metres per metre of travel) or ``U = gain - w * cost`` (``utility="difference"``,
+   the paper's form); the goal is the argmax.
+6. *Re-selection*: whenever the prediction updated since the goal was chosen
+   (``PlannerView.prediction_count``), all clusters are scored again and the robot switches
+   only when the best utility beats the current goal's by ``switch_margin`` (a fraction of the
+   current utility's magnitude; hysteresis against dithering); a place given up that way twice
+   within ``reselect_tabu_steps`` is then no re-selection candidate (the local prediction changes
+   as the robot moves, which could otherwise make it shuttle between two goals for ever).
+
+``variant="algorithm1"`` is the paper's Algorithm 1 as written, for reproduction:
 
 1. Classify the fused predicted map with the paper's thresholds: free ``p < 0.10``, uncertain
    ``0.10 <= p <= 0.90``, obstacle ``p > 0.90``.
@@ -14,29 +38,43 @@ Algorithm 1, as implemented here:
    ``cost_j = ||mu_j - P_t||`` (straight-line metres), utility ``U_j = size_j - w * cost_j``.
 5. The goal is the centroid of ``argmax U``. A centroid that is not reachable free space snaps
    to the cluster's reachable member nearest to it; a cluster with no reachable member is
-   skipped for the next best.
+   skipped for the next best. Goals are kept until reached, blocked or invalid (no re-selection).
 
 Termination follows the paper's text, not the algorithm's early return: exploration ends only
 when no frontier remains on the *observed* map. So when ``F`` is empty (or no cluster is
-reachable) the same utility runs on the classic observed frontier (FREE next to UNKNOWN) with
-``min_samples = 1``, so that every reachable observed frontier is still a candidate; only
-when that is empty too does the policy report exploration complete.
+reachable) the same scoring runs on the classic observed frontier (FREE next to UNKNOWN); only
+when that is empty too does the policy report exploration complete. algorithm1 clusters that
+fallback with ``min_samples = 1`` (every reachable observed frontier cell is a candidate);
+prediction_gain with ``dbscan_min_samples``, so that, like nearest frontier's
+``min_region_cells``, one- and two-cell specks left by beam gaps do not keep it driving forever.
+
+Every free parameter of the default variant was tuned on procedural maps and KTH XML training
+floors only (``benchmarks/tune_senseexpo.py``; its sensitivity table is in
+``docs/results/real_floors/tuning_sensitivity.md``), never on the KTH test floors: the ratio
+utility beat the difference form at every weight tried (1, 2, 4 m²/m), and no one-at-a-time change
+of the other parameters moved the paired T80 / T90 ratios by more than their noise.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
+import numba
 import numpy as np
 
 from senseexpo_gym.core.frontiers import boundary_mask, frontier_mask
-from senseexpo_gym.core.grid import FREE
+from senseexpo_gym.core.grid import FREE, UNKNOWN
 from senseexpo_gym.core.planner_view import PlannerView
 from senseexpo_gym.metrics import PRED_FREE_BELOW, PRED_OBSTACLE_ABOVE
 from senseexpo_gym.policies.base import ExplorationPolicy, FrontierGoal, PolicyConfig, is_real, snap_goal_cell
+from senseexpo_gym.policies.path_costs import path_costs_to_m
 
 FREE_REGIONS = ("observed", "predicted")
+VARIANTS = ("prediction_gain", "algorithm1")
+UTILITIES = ("difference", "ratio")
 
 
 @dataclass(frozen=True)
@@ -44,55 +82,103 @@ class SenseExpoFrontierConfig(PolicyConfig):
     """Settings of :class:`SenseExpoFrontierPolicy` (plus the shared commitment settings).
 
     Attributes:
+        variant: ``"prediction_gain"`` (default: predicted area behind each frontier against path
+            cost, re-selected on every prediction) or ``"algorithm1"`` (the paper's Algorithm 1 as written).
         free_below: predicted probability below which a cell is free (paper: 0.10).
         obstacle_above: predicted probability above which a cell is an obstacle (paper: 0.90).
-        free_region: ``"observed"`` (Algorithm 1: observed free cells bound the frontier) or
-            ``"predicted"`` (Fig. 6b: the predicted free region does).
+        free_region: algorithm1 only: ``"observed"`` (Algorithm 1: observed free cells bound the
+            frontier) or ``"predicted"`` (Fig. 6b: the predicted free region does).
         dbscan_eps_m: DBSCAN neighbourhood radius in metres.
         dbscan_min_samples: DBSCAN core-point threshold in points (itself included).
-        distance_weight_m2_per_m: ``w`` of ``U = size - w * cost``: square metres of frontier
-            area one metre of travel is worth. The paper gives no value; 0.1 did best of
+        distance_weight_m2_per_m: algorithm1's ``w`` of ``U = size - w * cost``: square metres of
+            frontier area one metre of travel is worth. The paper gives no value; 0.1 did best of
             0.01 / 0.03 / 0.1 / 1.0 on procedural house floors (seeds 0-2, smoothing predictor).
         dbscan_eps_m / dbscan_min_samples: the paper gives no values either; 0.3 m joins
             frontier cells up to 3 cells apart at 0.1 m, and 3 points drop isolated specks.
+        utility: prediction_gain only: ``"difference"`` (``gain - w * cost``) or ``"ratio"``
+            (``gain / max(cost, min_cost_m)``).
+        gain_weight_m2_per_m: prediction_gain's ``w`` (m² of predicted free area one metre of path is worth).
+        gain_radius_m: how far behind a frontier (geodesic metres through unobserved cells) its gain counts.
+        unpredicted_free_weight: what a never-predicted unobserved cell counts in the gain (its
+            assumed probability of being free).
+        min_cost_m: the smallest path cost the ``"ratio"`` utility divides by (metres).
+        switch_margin: re-selection switches goal only when the best utility exceeds the current
+            goal's by this fraction of its magnitude (0 = always take the best).
+        reselect_on_prediction: re-score the goal every time the prediction updates.
+        reselect_tabu_steps / reselect_tabu_radius_m / reselect_tabu_after: once re-selection gave
+            up goals within this radius (metres) of each other ``reselect_tabu_after`` times within
+            ``reselect_tabu_steps`` steps, that place is no re-selection candidate until those
+            expire, so a prediction that flickers as the robot moves cannot make it shuttle between
+            two goals (one switch back is still allowed).
     """
 
+    variant: str = "prediction_gain"
     free_below: float = PRED_FREE_BELOW
     obstacle_above: float = PRED_OBSTACLE_ABOVE
     free_region: str = "observed"
     dbscan_eps_m: float = 0.3
     dbscan_min_samples: int = 3
     distance_weight_m2_per_m: float = 0.1
+    utility: str = "ratio"
+    gain_weight_m2_per_m: float = 2.0
+    gain_radius_m: float = 8.0
+    unpredicted_free_weight: float = 0.5
+    min_cost_m: float = 1.0
+    switch_margin: float = 0.2
+    reselect_on_prediction: bool = True
+    reselect_tabu_steps: int = 100
+    reselect_tabu_radius_m: float = 2.0
+    reselect_tabu_after: int = 2
 
     def _check(self, name: str, value: Any) -> str | None:
-        if name in ("free_below", "obstacle_above") and not (is_real(value) and 0.0 <= value <= 1.0):
+        if name == "variant" and value not in VARIANTS:
+            return f"must be one of {VARIANTS}"
+        if name == "utility" and value not in UTILITIES:
+            return f"must be one of {UTILITIES}"
+        if name in ("free_below", "obstacle_above", "unpredicted_free_weight") and not (is_real(value) and 0.0 <= value <= 1.0):
             return "must be a probability in [0, 1]"
         if name == "obstacle_above" and is_real(self.free_below) and value < self.free_below:
             return f"must be >= free_below ({self.free_below})"
         if name == "free_region" and value not in FREE_REGIONS:
             return f"must be one of {FREE_REGIONS}"
-        if name == "dbscan_eps_m" and not (is_real(value) and value > 0):
+        if name in ("dbscan_eps_m", "gain_radius_m", "min_cost_m") and not (is_real(value) and value > 0):
             return "must be a positive number of metres"
         if name == "dbscan_min_samples" and not (isinstance(value, int) and value >= 1):
             return "must be an integer >= 1"
-        if name == "distance_weight_m2_per_m" and not (is_real(value) and value >= 0):
+        if name in ("distance_weight_m2_per_m", "gain_weight_m2_per_m", "switch_margin") and not (is_real(value) and value >= 0):
             return "must be a finite number >= 0"
+        if name == "reselect_tabu_steps" and not (isinstance(value, int) and not isinstance(value, bool) and value >= 0):
+            return "must be an integer >= 0"
+        if name == "reselect_tabu_after" and not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
+            return "must be an integer >= 1"
+        if name == "reselect_tabu_radius_m" and not (is_real(value) and value >= 0):
+            return "must be a finite number of metres >= 0"
+        if name == "reselect_on_prediction" and not isinstance(value, bool):
+            return "must be True or False"
         return super()._check(name, value)
 
 
 @dataclass(frozen=True, eq=False)
 class FrontierClusters:
-    """DBSCAN clusters of frontier points and their Algorithm-1 scores (metres / square metres)."""
+    """DBSCAN clusters of frontier points and their scores (metres / square metres).
+
+    ``sizes_m2`` is Algorithm 1's ``size_j`` (points x cell area); ``gains_m2`` the predicted free
+    area behind each cluster (prediction_gain only, else zeros); ``costs_m`` straight-line
+    (algorithm1) or path (prediction_gain) metres; ``goal_cells`` the snapped goal cell of each
+    cluster (prediction_gain only; (-1, -1) when no member is allowed).
+    """
 
     members_rc: list[np.ndarray]
     centroids_rc: np.ndarray
     sizes_m2: np.ndarray
     costs_m: np.ndarray
     utilities: np.ndarray
+    gains_m2: np.ndarray | None = None
+    goal_cells: np.ndarray | None = None
 
 
 class SenseExpoFrontierPolicy(ExplorationPolicy):
-    """The paper's goal selection: largest, nearest cluster of observed-free / predicted-uncertain boundary points."""
+    """SenseExpo goal selection: clustered frontiers scored with the predicted map (see the module docstring)."""
 
     name = "senseexpo_frontier"
 
@@ -100,38 +186,110 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
         super().__init__(config or SenseExpoFrontierConfig())
         self._dbscan = _dbscan_class()  # imported here, so the first goal selection is not charged for it
 
-    # ------------------------------------------------------------------ Algorithm 1
+    def reset(self, seed: int | None = None) -> None:
+        super().reset(seed)
+        self._prediction_count_seen = -1
+        self._abandoned: list[tuple[float, float, int]] = []  # (x_m, y_m, until step) of goals re-selection gave up
+
+    @property
+    def literal(self) -> bool:
+        """True for the paper's Algorithm 1 as written."""
+        return self.config.variant == "algorithm1"
+
+    # ------------------------------------------------------------------ frontier points
     def frontier_points(self, observed: np.ndarray, predicted: np.ndarray) -> np.ndarray:
-        """``BoundaryBetween(ObsFree(M_obs), PredUnc(M_pred))`` as an (H, W) bool mask."""
+        """The variant's frontier cells as an (H, W) bool mask.
+
+        algorithm1: ``BoundaryBetween(ObsFree(M_obs), PredUnc(M_pred))``; prediction_gain: observed
+        FREE cells next to an unobserved cell that is not predicted obstacle.
+        """
         cfg = self.config
-        uncertain = (predicted >= cfg.free_below) & (predicted <= cfg.obstacle_above)
-        return boundary_mask(self._free_region(observed, predicted), uncertain)
+        if self.literal:
+            uncertain = (predicted >= cfg.free_below) & (predicted <= cfg.obstacle_above)
+            return boundary_mask(self._free_region(observed, predicted), uncertain)
+        return boundary_mask(observed == FREE, _open_unknown(observed, predicted, cfg.obstacle_above))
 
     def cluster(self, view: PlannerView, points: np.ndarray, min_samples: int) -> FrontierClusters:
-        """DBSCAN the frontier-point mask and score every cluster with ``U = size - w * cost``."""
-        cells = np.argwhere(points)
+        """DBSCAN the frontier-point mask and score every cluster with Algorithm 1's ``U = size - w * cost``."""
+        found = self._dbscan_clusters(points, view.resolution_m, min_samples)
+        if found is None:
+            return _no_clusters()
+        members, centroids_rc, counts = found
         res = view.resolution_m
-        if cells.shape[0] == 0:
-            return _no_clusters()
-        labels = self._dbscan(eps=self.config.dbscan_eps_m / res, min_samples=min_samples).fit(cells).labels_
-        keep = labels >= 0
-        if not keep.any():
-            return _no_clusters()
-        cells, labels = cells[keep], labels[keep]
-        count = int(labels.max()) + 1
-        sizes = np.bincount(labels, minlength=count).astype(np.float64)
-        centroids_rc = np.stack((np.bincount(labels, cells[:, 0], count), np.bincount(labels, cells[:, 1], count)), axis=1) / sizes[:, None]
-        order = np.argsort(labels, kind="stable")
-        bounds = np.searchsorted(labels[order], np.arange(count + 1))
-        members = [cells[order[bounds[k] : bounds[k + 1]]] for k in range(count)]
         # Centroid of cell indices -> world metres of that continuous position's centre.
         centre_x, centre_y = view.cell_centre_m(centroids_rc[:, 0], centroids_rc[:, 1])
         costs = np.hypot(centre_x - view.pose.x_m, centre_y - view.pose.y_m)
-        sizes_m2 = sizes * res * res
+        sizes_m2 = counts * res * res
         utilities = sizes_m2 - self.config.distance_weight_m2_per_m * costs
         return FrontierClusters(members, centroids_rc, sizes_m2, costs, utilities)
 
+    def score_by_gain(self, view: PlannerView, points: np.ndarray, min_samples: int, allowed: np.ndarray,
+                      standable: np.ndarray, extra_target_rc: tuple[int, int] | None = None) -> tuple[FrontierClusters, float]:
+        """Cluster ``points`` and score each cluster by predicted gain against path cost (prediction_gain).
+
+        Returns the clusters and the path cost (metres) to ``extra_target_rc`` (inf when not given or unreachable),
+        so re-selection can cost the current goal in the same Dijkstra.
+        """
+        cfg = self.config
+        found = self._dbscan_clusters(points, view.resolution_m, min_samples)
+        if found is None:
+            return _no_clusters(), np.inf
+        members, centroids_rc, counts = found
+        res = view.resolution_m
+        goal_cells = np.full((len(members), 2), -1, dtype=np.int64)
+        for k, cluster_members in enumerate(members):
+            cell = snap_goal_cell(centroids_rc[k], cluster_members, allowed, standable)
+            if cell is not None:
+                goal_cells[k] = cell
+        gains = self.gains_m2(view, members)
+        has_goal = goal_cells[:, 0] >= 0
+        targets = goal_cells[has_goal]
+        if extra_target_rc is not None:
+            targets = np.vstack([targets, np.asarray(extra_target_rc, dtype=np.int64)[None]])
+        costs_all = path_costs_to_m(view.cost_weights, view.robot_cell, res, targets) if len(targets) else np.zeros(0)
+        costs = np.full(len(members), np.inf)
+        costs[has_goal] = costs_all[: int(has_goal.sum())]
+        extra_cost = float(costs_all[-1]) if extra_target_rc is not None and len(costs_all) else np.inf
+        utilities = self.utility(gains, costs)
+        sizes_m2 = counts * res * res
+        return FrontierClusters(members, centroids_rc, sizes_m2, costs, utilities, gains, goal_cells), extra_cost
+
+    def utility(self, gains_m2: np.ndarray, costs_m: np.ndarray) -> np.ndarray:
+        """prediction_gain's utility of gains (m²) at path costs (m); -inf where the cost is infinite."""
+        gains_m2 = np.asarray(gains_m2, dtype=np.float64)
+        costs_m = np.asarray(costs_m, dtype=np.float64)
+        with np.errstate(invalid="ignore"):
+            if self.config.utility == "ratio":  # the tiny cost term breaks ties (e.g. all gains 0) toward the nearer goal
+                u = gains_m2 / np.maximum(costs_m, self.config.min_cost_m) - 1e-9 * costs_m
+            else:
+                u = gains_m2 - self.config.gain_weight_m2_per_m * costs_m
+        return np.where(np.isfinite(costs_m), u, -np.inf)
+
+    def gains_m2(self, view: PlannerView, members: list[np.ndarray]) -> np.ndarray:
+        """Predicted free area (m²) behind each cluster: the geodesic flood of the module docstring, step 3."""
+        cfg = self.config
+        observed, predicted = view.observed, view.predicted
+        open_unknown = _open_unknown(observed, predicted, cfg.obstacle_above)
+        free_weight = 1.0 - predicted.astype(np.float32)
+        if view.was_predicted is not None:
+            free_weight = np.where(view.was_predicted, free_weight, np.float32(cfg.unpredicted_free_weight)).astype(np.float32)
+        w = observed.shape[1]
+        seeds = np.concatenate([m[:, 0] * w + m[:, 1] for m in members]).astype(np.int64)
+        labels = np.concatenate([np.full(len(m), k, np.int32) for k, m in enumerate(members)])
+        radius_cells = int(round(cfg.gain_radius_m / view.resolution_m))
+        gains = _flood_gains(np.ascontiguousarray(open_unknown), np.ascontiguousarray(free_weight), seeds, labels,
+                             len(members), radius_cells)
+        return gains * view.resolution_m**2
+
+    # ------------------------------------------------------------------ goal selection
     def select_goal(self, view: PlannerView, allowed: np.ndarray) -> FrontierGoal | None:
+        self._prediction_count_seen = view.prediction_count
+        if self.literal:
+            return self._select_algorithm1(view, allowed)
+        goal, _ = self._select_by_gain(view, allowed, None)
+        return goal
+
+    def _select_algorithm1(self, view: PlannerView, allowed: np.ndarray) -> FrontierGoal | None:
         standable = self._free_region(view.observed, view.predicted)
         clusters = self.cluster(view, self.frontier_points(view.observed, view.predicted), self.config.dbscan_min_samples)
         goal = _best_reachable(clusters, allowed, standable, "predicted")
@@ -140,15 +298,157 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
             goal = _best_reachable(clusters, allowed, view.observed == FREE, "observed")
         return goal
 
+    def _select_by_gain(self, view: PlannerView, allowed: np.ndarray,
+                        current: FrontierGoal | None) -> tuple[FrontierGoal | None, float]:
+        """The best goal by gain utility, and the current goal's utility now (-inf when it is no longer a candidate)."""
+        standable = view.observed == FREE
+        current_utility = -np.inf
+        for source, points, min_samples in (
+            ("predicted", self.frontier_points(view.observed, view.predicted), self.config.dbscan_min_samples),
+            ("observed", None, self.config.dbscan_min_samples),
+        ):
+            if points is None:  # fallback: every observed frontier (see module doc)
+                points = frontier_mask(view.observed)
+            extra = current.cell_rc if current is not None and current.source == source else None
+            clusters, extra_cost = self.score_by_gain(view, points, min_samples, allowed, standable, extra)
+            if extra is not None and np.isfinite(extra_cost):
+                current_utility = self._current_utility(view, clusters, current, extra_cost)
+            order = np.argsort(-clusters.utilities, kind="stable")
+            for k in order:
+                if not np.isfinite(clusters.utilities[k]):
+                    break
+                cell = tuple(int(v) for v in clusters.goal_cells[k])
+                return FrontierGoal(cell_rc=cell, members_rc=clusters.members_rc[k], score=float(clusters.utilities[k]),
+                                    source=source), current_utility
+        return None, current_utility
+
+    def _current_utility(self, view: PlannerView, clusters: FrontierClusters, current: FrontierGoal, cost_m: float) -> float:
+        """The current goal's utility now: the gain of the cluster holding most of its still-frontier members."""
+        if not clusters.members_rc:
+            return -np.inf
+        h, w = view.shape
+        label_of = {}
+        for k, members in enumerate(clusters.members_rc):
+            for flat in (members[:, 0] * w + members[:, 1]).tolist():
+                label_of[flat] = k
+        votes = [label_of[f] for f in (current.members_rc[:, 0] * w + current.members_rc[:, 1]).tolist() if f in label_of]
+        if not votes:
+            return -np.inf
+        k = int(np.bincount(votes).argmax())
+        return float(self.utility(clusters.gains_m2[k : k + 1], np.array([cost_m]))[0])
+
+    def _reconsider_goal(self, view: PlannerView, allowed_fn) -> None:
+        """prediction_gain: when the prediction changed since the goal was chosen, switch if a goal is clearly better."""
+        cfg = self.config
+        if self.literal or not cfg.reselect_on_prediction or self._goal is None:
+            return
+        if view.prediction_count == self._prediction_count_seen:
+            return
+        self._prediction_count_seen = view.prediction_count
+        self._abandoned = [(x, y, until) for x, y, until in self._abandoned if until > view.step]
+        allowed = allowed_fn()
+        radius_m = cfg.reselect_tabu_radius_m
+        tabu = [(x, y) for x, y, _ in self._abandoned
+                if sum(math.hypot(x - x2, y - y2) <= radius_m for x2, y2, _ in self._abandoned) >= cfg.reselect_tabu_after]
+        if tabu:  # places re-selection gave up often lately are no re-selection candidates
+            blocked = np.zeros(view.shape, dtype=np.uint8)
+            radius_cells = int(round(radius_m / view.resolution_m))
+            for x_m, y_m in tabu:
+                r, c = view.world_to_cell_index(x_m, y_m)
+                cv2.circle(blocked, (c, r), radius_cells, 1, thickness=-1)
+            allowed = allowed & (blocked == 0)
+        best, current_utility = self._select_by_gain(view, allowed, self._goal)
+        if best is None or best.cell_rc == self._goal.cell_rc:
+            return
+        if not np.isfinite(current_utility) or best.score > current_utility + cfg.switch_margin * abs(current_utility):
+            self._abandoned.append((*view.cell_centre_m(*self._goal.cell_rc), view.step + cfg.reselect_tabu_steps))
+            self._set_goal(best)
+
     def frontier_cells(self, observed: np.ndarray, predicted: np.ndarray, source: str) -> np.ndarray:
         if source == "predicted":
             return self.frontier_points(observed, predicted)
         return frontier_mask(observed)
 
+    # ------------------------------------------------------------------ helpers
+    def _dbscan_clusters(self, points: np.ndarray, resolution_m: float, min_samples: int):
+        """(members, centroids_rc, counts) of the DBSCAN clusters of a point mask (noise dropped), or None."""
+        cells = np.argwhere(points)
+        if cells.shape[0] == 0:
+            return None
+        labels = self._dbscan(eps=self.config.dbscan_eps_m / resolution_m, min_samples=min_samples).fit(cells).labels_
+        keep = labels >= 0
+        if not keep.any():
+            return None
+        cells, labels = cells[keep], labels[keep]
+        count = int(labels.max()) + 1
+        counts = np.bincount(labels, minlength=count).astype(np.float64)
+        centroids_rc = np.stack((np.bincount(labels, cells[:, 0], count), np.bincount(labels, cells[:, 1], count)), axis=1) / counts[:, None]
+        order = np.argsort(labels, kind="stable")
+        bounds = np.searchsorted(labels[order], np.arange(count + 1))
+        members = [cells[order[bounds[k] : bounds[k + 1]]] for k in range(count)]
+        return members, centroids_rc, counts
+
     def _free_region(self, observed: np.ndarray, predicted: np.ndarray) -> np.ndarray:
         if self.config.free_region == "predicted":
             return predicted < self.config.free_below  # observed free cells are certain (p = 0)
         return observed == FREE
+
+
+def _open_unknown(observed: np.ndarray, predicted: np.ndarray, obstacle_above: float) -> np.ndarray:
+    """Unobserved cells not predicted obstacle: where a frontier may lead (never-predicted cells hold 0.5, so count)."""
+    return (observed == UNKNOWN) & (predicted <= obstacle_above)
+
+
+@numba.njit(cache=True, nogil=True)
+def _flood_gains(open_mask, free_weight, seeds, labels, n_labels, radius_cells):  # pragma: no cover - compiled
+    """Multi-source 4-connected BFS from the seed cells through ``open_mask`` up to ``radius_cells`` steps;
+    each open cell goes to the first label that reaches it and adds its ``free_weight`` to that label's gain."""
+    h, w = open_mask.shape
+    owner = np.full(h * w, -1, np.int32)
+    dist = np.zeros(h * w, np.int32)
+    queue = np.empty(h * w + seeds.shape[0], np.int64)
+    gains = np.zeros(n_labels, np.float64)
+    head, tail = 0, 0
+    for i in range(seeds.shape[0]):
+        s = seeds[i]
+        if owner[s] < 0:
+            owner[s] = labels[i]
+            queue[tail] = s
+            tail += 1
+    flat_open = open_mask.ravel()
+    flat_weight = free_weight.ravel()
+    while head < tail:
+        cell = queue[head]
+        head += 1
+        d = dist[cell]
+        if d >= radius_cells:
+            continue
+        r, c = cell // w, cell % w
+        for k in range(4):
+            if k == 0:
+                if r == 0:
+                    continue
+                n = cell - w
+            elif k == 1:
+                if r == h - 1:
+                    continue
+                n = cell + w
+            elif k == 2:
+                if c == 0:
+                    continue
+                n = cell - 1
+            else:
+                if c == w - 1:
+                    continue
+                n = cell + 1
+            if owner[n] >= 0 or not flat_open[n]:
+                continue
+            owner[n] = owner[cell]
+            dist[n] = d + 1
+            gains[owner[cell]] += flat_weight[n]
+            queue[tail] = n
+            tail += 1
+    return gains
 
 
 def _best_reachable(clusters: FrontierClusters, allowed: np.ndarray, standable: np.ndarray, source: str) -> FrontierGoal | None:
@@ -169,4 +469,4 @@ def _dbscan_class() -> type:
 
 def _no_clusters() -> FrontierClusters:
     empty = np.zeros(0, dtype=np.float64)
-    return FrontierClusters([], np.zeros((0, 2)), empty, empty, empty)
+    return FrontierClusters([], np.zeros((0, 2)), empty, empty, empty, empty, np.zeros((0, 2), np.int64))

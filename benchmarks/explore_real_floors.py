@@ -1,0 +1,159 @@
+"""The planner comparison on real floors: KTH test floors and MRPB maps, run to the paper's end.
+
+Regenerates ``docs/results/real_floors/`` (tables, figures, per-episode summaries)::
+
+    python benchmarks/explore_real_floors.py --out runs/real-floors --docs docs/results/real_floors --workers 2
+
+Episodes (every policy on the same ones, so every ratio is paired):
+
+* KTH (``SenseExpo-KTH-v0``, the 11 test floors): the published MapEx start poses on the 4
+  floors that have them, 4 seeded random starts (seeds 0-3) on the other 7. The default lidar
+  is noise-free and every planner here is deterministic, so a second seed from a published
+  start repeats the first episode exactly (checked); ``--published-seeds 0 1`` runs it anyway.
+* MRPB 10 cm (``SenseExpo-MRPB-v0``): the published start poses, seed 0.
+* Every episode runs until no observed frontier is reachable (the paper's termination) or the
+  policy finds no goal, capped at ``--max-steps`` (3000 steps of 0.3 m).
+
+Runs (the env's predictor decides what SenseExpo sees; nearest frontier ignores it):
+
+* ``senseexpo-s`` (the shipped SenseExpoNet-S): nearest frontier, SenseExpo (default variant),
+  SenseExpo ``algorithm1`` (the paper's Algorithm 1 as written), MapEx-style (LaMa-S global predictor);
+* ``oracle`` (ground truth in the window: the ceiling, flagged ``@oracle``) and ``none`` (no
+  prediction, ``@none``): both SenseExpo variants.
+
+Re-running with the same ``--out`` resumes: finished episodes are loaded, not recomputed;
+``--report-only`` writes the tables and figures of whatever has finished, running nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import sys
+from pathlib import Path
+from typing import Any
+
+from senseexpo_gym.atomic import atomic_write_bytes
+from senseexpo_gym.evaluation.plots import plot_all
+from senseexpo_gym.evaluation.results import EvaluationResult
+from senseexpo_gym.evaluation.runner import EvaluationConfig, MapSpec, PolicySpec, collection_maps, evaluate, published_start_count
+from senseexpo_gym.policies import ExplorationPolicy, make_policy
+
+MAPEX_PREDICTOR = "lama-s"
+SET_LABELS = ("kth-published", "kth-random", "mrpb")
+
+
+def senseexpo_variant(overrides: dict[str, Any], env: Any) -> ExplorationPolicy:
+    """Policy factory of a named SenseExpo variant (top level so worker processes can unpickle it)."""
+    return make_policy("senseexpo_frontier", **overrides)
+
+
+def policy_specs(predictor: str) -> list[PolicySpec | str]:
+    """The policies run with the env predictor ``predictor`` (names say which predictor when it is not the default)."""
+    suffix = "" if predictor == "senseexpo-s" else f"@{predictor}"
+    variants = [PolicySpec(f"senseexpo_frontier{suffix}", {}, functools.partial(senseexpo_variant, {})),
+                PolicySpec(f"senseexpo_algorithm1{suffix}", {"variant": "algorithm1"},
+                           functools.partial(senseexpo_variant, {"variant": "algorithm1"}))]
+    if predictor == "senseexpo-s":
+        return ["nearest_frontier", *variants, PolicySpec("mapex", {"predictor": MAPEX_PREDICTOR})]
+    return variants
+
+
+def episode_sets(datasets: list[str], published_seeds: list[int]) -> list[tuple[str, str, list[MapSpec], Any, list[int]]]:
+    """(label, env id, maps, starts, seeds) of every episode group."""
+    sets = []
+    if "kth" in datasets:
+        kth = collection_maps("kth")
+        with_starts = [m for m in kth if published_start_count("SenseExpo-KTH-v0", m.env_overrides) > 0]
+        without = [m for m in kth if m not in with_starts]
+        sets.append(("kth-published", "SenseExpo-KTH-v0", with_starts, "published", published_seeds))
+        sets.append(("kth-random", "SenseExpo-KTH-v0", without, [None], [0, 1, 2, 3]))
+    if "mrpb" in datasets:
+        sets.append(("mrpb", "SenseExpo-MRPB-v0", collection_maps("mrpb"), "published", published_seeds))
+    return sets
+
+
+#: The paper's reported time reductions (Sec. exploration results): KTH 92.5 % vs frontier-based "to the same
+#: coverage" (listed at 90 %) and 67.9 % vs MapEx at 80 %; MRPB about 77.1 % vs frontier at 60 % and vs MapEx at 70 %.
+PAPER_REDUCTIONS_PCT = {("kth", "nearest_frontier", 0.9): 92.5, ("kth", "mapex", 0.8): 67.9,
+                        ("mrpb", "nearest_frontier", 0.6): 77.1, ("mrpb", "mapex", 0.7): 77.1}
+COMPARISON_LEVELS = (0.6, 0.7, 0.8, 0.9)
+
+
+def paper_comparison(result: EvaluationResult) -> str:
+    """Markdown: every SenseExpo policy's time change vs nearest frontier and vs MapEx at 60-90 %, both measures,
+    beside the paper's figures."""
+    lines = ["Time change (100 x (T ratio - 1), T ratio of paired means; mean paired ratio and episodes in brackets; negative =",
+             "faster) of each SenseExpo policy against nearest frontier and MapEx-style, on both coverage measures, beside the",
+             "paper's figures (the paper does not say which coverage measure they use).", "",
+             "| dataset | measure | level | policy | vs nearest frontier | vs MapEx-style | paper |", "|---|---|---|---|---|---|---|"]
+    tables = {ref: {(r["dataset"], r["measure"], r["coverage"], r["policy"]): r for r in result.ratio_table(ref, thresholds=COMPARISON_LEVELS)}
+              for ref in ("nearest_frontier", "mapex") if ref in result.policies()}
+
+    def cell(ref: str, key: tuple) -> str:
+        row = tables.get(ref, {}).get(key)
+        if row is None or row["paired_episodes"] == 0 or row["time_ratio"] != row["time_ratio"]:
+            return "n/a"
+        return f"{-row['reduction_pct']:+.1f} % ({row['mean_paired_ratio']:.3f}, n={row['paired_episodes']})"
+
+    for dataset in result.datasets():
+        for measure in ("observed_coverage", "map_coverage"):
+            for level in COMPARISON_LEVELS:
+                for policy in (p for p in result.policies() if p.startswith("senseexpo")):
+                    key = (dataset, measure, level, policy)
+                    paper = [f"-{v} % vs {'MapEx' if ref == 'mapex' else 'frontier'}"
+                             for (d, ref, lv), v in PAPER_REDUCTIONS_PCT.items() if d == dataset and lv == level]
+                    lines.append(f"| {dataset} | {measure} | {int(level * 100)} % | {policy} | {cell('nearest_frontier', key)} | "
+                                 f"{cell('mapex', key)} | {', '.join(paper) or ''} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--out", default="runs/real-floors", help="episode folder (resumable)")
+    parser.add_argument("--docs", default=None, help="where to write the tables and figures (e.g. docs/results/real_floors)")
+    parser.add_argument("--datasets", nargs="+", default=["kth", "mrpb"], choices=["kth", "mrpb"])
+    parser.add_argument("--predictors", nargs="+", default=["senseexpo-s", "oracle", "none"])
+    parser.add_argument("--max-steps", type=int, default=3000)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--sets", nargs="+", choices=SET_LABELS, help="run (or report) only these episode groups, in this order")
+    parser.add_argument("--policies", nargs="+", help="run (or report) only these policy names (as in the tables)")
+    parser.add_argument("--report-only", action="store_true", help="run nothing: tables and figures of the finished episodes")
+    parser.add_argument("--published-seeds", type=int, nargs="+", default=[0], help="seeds run from each published start")
+    args = parser.parse_args(argv)
+
+    episodes = []
+    for predictor in args.predictors:
+        groups = episode_sets(args.datasets, args.published_seeds)
+        if args.sets:  # only these groups, in the order given
+            groups = sorted((g for g in groups if g[0] in args.sets), key=lambda g: args.sets.index(g[0]))
+        for label, env_id, maps, starts, seeds in groups:
+            out = Path(args.out) / f"{label}__{predictor}"
+            if args.report_only:  # the episodes finished so far, e.g. of a run stopped part-way
+                found = [e for e in (EvaluationResult.load(out).episodes if out.is_dir() else [])
+                         if not args.policies or e.key.policy in args.policies]
+                print(f"== {label}, env predictor {predictor}: {len(found)} finished episodes", flush=True)
+                episodes += found
+                continue
+            config = EvaluationConfig(env_id=env_id, env_overrides={"predictor": predictor}, max_steps=args.max_steps,
+                                      workers=args.workers, out_dir=str(out))
+            print(f"== {label}, env predictor {predictor}: {len(maps)} maps, seeds {seeds}", flush=True)
+            policies = [p for p in policy_specs(predictor) if not args.policies or getattr(p, "name", p) in args.policies]
+            if policies:
+                episodes += evaluate(policies, maps, starts, seeds, config).episodes
+    result = EvaluationResult(episodes)
+    docs = Path(args.docs) if args.docs else Path(args.out)
+    result.write_csv(docs)
+    _, table = result.write_ratio_table(docs, "nearest_frontier")
+    figures = plot_all(result, docs)
+    comparison = paper_comparison(result)
+    atomic_write_bytes(docs / "paper_comparison.md", comparison.encode())
+    print(table.read_text())
+    print(comparison)
+    for figure in figures:
+        print(f"figure: {figure}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,155 @@
+"""Tune the SenseExpo planner's free parameters on TRAINING maps only and print a sensitivity table.
+
+Maps: a seeded subset of the KTH XML training floors (``loaders.kth_xml_training_floors()``:
+never a ``kth/grids`` test floor) and procedural floor plans, each from seeded random starts.
+Every configuration runs through the one evaluation loop (``senseexpo_gym.evaluation.evaluate``)
+beside nearest frontier on the same (map, start, seed) episodes, so every figure is a paired
+ratio measured in the same run. One parameter is varied at a time around the base
+configuration (a sensitivity sweep, not a full grid: a 2-core machine cannot afford one).
+
+    python benchmarks/tune_senseexpo.py --floors 8 --procedural 2 --seeds 0 1 --predictor senseexpo-s \\
+        --out runs/tune-senseexpo
+
+Re-running with the same ``--out`` resumes (finished episodes are loaded). Prints, per
+configuration, the paired mean of T(observed coverage >= 80 % / 90 %) over nearest frontier's
+T, the episodes in each pair, and the mean final coverage; writes ``sensitivity.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from senseexpo_gym.atomic import atomic_write_bytes
+from senseexpo_gym.evaluation.runner import EvaluationConfig, MapSpec, PolicySpec, evaluate, procedural_maps
+from senseexpo_gym.loaders import kth_xml_training_floors
+from senseexpo_gym.policies import ExplorationPolicy, make_policy
+
+#: The configuration every sweep varies around, spelled out in full so that a later change of a
+#: default never makes a stored episode look like the same configuration.
+BASE: dict[str, Any] = {"utility": "ratio", "min_cost_m": 1.0, "gain_radius_m": 8.0, "unpredicted_free_weight": 0.5,
+                        "switch_margin": 0.2, "dbscan_eps_m": 0.3, "dbscan_min_samples": 3, "reselect_on_prediction": True}
+#: The paper's utility form ``gain - w * cost`` at these weights (m² per metre), the rest as BASE.
+DIFFERENCE_WEIGHTS = [1.0, 2.0, 4.0]
+#: One-at-a-time variations around BASE: parameter -> values tried.
+SWEEP: dict[str, list[Any]] = {
+    "min_cost_m": [3.0],
+    "gain_radius_m": [4.0, 16.0],
+    "unpredicted_free_weight": [0.0, 1.0],
+    "switch_margin": [0.0, 0.5],
+    "dbscan_min_samples": [1],
+    "reselect_on_prediction": [False],
+    "reselect_tabu_steps": [0, 20, 50],
+    "reselect_tabu_after": [1],
+}
+LEVELS = (0.8, 0.9)
+
+
+def senseexpo_with(overrides: dict[str, Any], env: Any) -> ExplorationPolicy:
+    """Policy factory for the sweep (top level so worker processes can unpickle it)."""
+    return make_policy("senseexpo_frontier", **overrides)
+
+
+def configurations(only: list[str] | None) -> dict[str, dict[str, Any]]:
+    """Name -> SenseExpo overrides: the base, the difference-utility weights, every one-at-a-time variation, Algorithm 1."""
+    configs: dict[str, dict[str, Any]] = {"base": dict(BASE), "algorithm1": {"variant": "algorithm1"}}
+    for weight in DIFFERENCE_WEIGHTS:
+        if not only or "utility" in only:
+            configs[f"utility=difference,w={weight}"] = {**BASE, "utility": "difference", "gain_weight_m2_per_m": weight}
+    for name, values in SWEEP.items():
+        if only and name not in only:
+            continue
+        for value in values:
+            configs[f"{name}={value}"] = {**BASE, name: value}
+    return configs
+
+
+def training_maps(floors: int, procedural: int, seed: int) -> list[MapSpec]:
+    """A seeded subset of the KTH XML training floors (random starts) plus procedural offices and houses."""
+    all_floors = kth_xml_training_floors()
+    rng = np.random.default_rng(seed)
+    chosen = [all_floors[i] for i in sorted(rng.choice(len(all_floors), size=min(floors, len(all_floors)), replace=False))]
+    maps = [MapSpec(p.stem, "kth-xml-train", {"map_source": "file", "map_path": str(p), "start_mode": "random"}) for p in chosen]
+    if procedural:
+        maps += procedural_maps(procedural, "office", first_seed=100) + procedural_maps(procedural, "house", first_seed=100)
+    return maps
+
+
+def first_step_at(trace: dict[str, list], column: str, level: float) -> int | None:
+    """First T at which ``trace[column]`` reaches ``level`` (None if never)."""
+    for t, value in zip(trace["T"], trace[column]):
+        if value >= level:
+            return int(t)
+    return None
+
+
+def paired_ratios(result, policy: str, reference: str = "nearest_frontier", column: str = "coverage") -> dict[float, tuple[float, int]]:
+    """Level -> (mean of T_policy / T_reference over episodes where both reach it, number of such episodes)."""
+    by_key: dict[tuple, dict[str, Any]] = {}
+    for record in result.episodes:
+        if record.termination == "error":
+            continue
+        k = (record.key.map, record.key.start, record.key.seed)
+        by_key.setdefault(k, {})[record.key.policy] = record.trace
+    out = {}
+    for level in LEVELS:
+        ratios = []
+        for traces in by_key.values():
+            if policy in traces and reference in traces:
+                a, b = first_step_at(traces[policy], column, level), first_step_at(traces[reference], column, level)
+                if a is not None and b is not None and b > 0:
+                    ratios.append(a / b)
+        out[level] = (float(np.mean(ratios)) if ratios else math.nan, len(ratios))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--floors", type=int, default=8, help="KTH XML training floors (seeded subset)")
+    parser.add_argument("--procedural", type=int, default=2, help="procedural offices and houses (each)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="episode seeds (each draws a random start)")
+    parser.add_argument("--map-seed", type=int, default=0, help="seed of the floor subset")
+    parser.add_argument("--predictor", default="senseexpo-s", help="env predictor (name or checkpoint)")
+    parser.add_argument("--max-steps", type=int, default=3000)
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--only", nargs="*", help="sweep only these parameters")
+    parser.add_argument("--out", default="runs/tune-senseexpo")
+    args = parser.parse_args(argv)
+
+    maps = training_maps(args.floors, args.procedural, args.map_seed)
+    configs = configurations(args.only)
+    policies = ["nearest_frontier"] + [PolicySpec(f"sx[{name}]", overrides, functools.partial(senseexpo_with, overrides))
+                                       for name, overrides in configs.items()]
+    config = EvaluationConfig(env_overrides={"predictor": args.predictor}, max_steps=args.max_steps,
+                              workers=args.workers, out_dir=args.out)
+    result = evaluate(policies, maps, starts=[None], seeds=args.seeds, config=config)
+
+    rows = []
+    for name in configs:
+        policy = f"sx[{name}]"
+        ratios = paired_ratios(result, policy)
+        finals = [r.summary.final_coverage for r in result.episodes if r.key.policy == policy]
+        rows.append((name, ratios, float(np.mean(finals)) if finals else math.nan))
+    lines = [f"Sensitivity of the SenseExpo planner on training maps ({len(maps)} maps x {len(args.seeds)} seeds, "
+             f"predictor {args.predictor}, cap {args.max_steps} steps): paired mean T / nearest frontier's T "
+             "(observed coverage)", "",
+             "| configuration | T80 ratio (n) | T90 ratio (n) | mean final coverage |", "|---|---|---|---|"]
+    for name, ratios, final in rows:
+        cells = [f"{ratios[level][0]:.3f} ({ratios[level][1]})" for level in LEVELS]
+        lines.append(f"| {name} | {cells[0]} | {cells[1]} | {final:.3f} |")
+    finals_nf = [r.summary.final_coverage for r in result.episodes if r.key.policy == "nearest_frontier"]
+    lines.append(f"| nearest_frontier | 1 | 1 | {np.mean(finals_nf):.3f} |")
+    text = "\n".join(lines) + "\n"
+    atomic_write_bytes(Path(args.out) / "sensitivity.md", text.encode())
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,220 @@
+"""The SenseExpo planner's default variant (predicted gain vs path cost, re-selection) and the oracle predictor."""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+
+import senseexpo_gym  # noqa: F401  (registers the env ids)
+from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN
+from senseexpo_gym.errors import ConfigError, PredictorError
+from senseexpo_gym.loaders import list_collection
+from senseexpo_gym.policies import SenseExpoFrontierConfig, SenseExpoFrontierPolicy, make_policy
+from senseexpo_gym.predictors.oracle import OraclePredictor, ground_truth_window
+from scenes import RES_M, planner_view, run_policy
+
+
+def make_view(observed, predicted, robot_rc, was_predicted=None, prediction_count=1):
+    """A view whose every cell was predicted unless ``was_predicted`` says otherwise."""
+    if was_predicted is None:
+        was_predicted = np.ones(np.shape(observed), bool)
+    return planner_view(observed, predicted, robot_rc, sensor_range_m=20.0, was_predicted=was_predicted,
+                        prediction_count=prediction_count)
+
+
+def info_for(view):
+    return {"planner_view": view, "goal_reached": False, "goal_unreachable": False, "blocked": False}
+
+
+def corridor_scene(p_left=0.05, p_right=0.05, right_depth=10):
+    """A free room (cols 20..49) with a doorway frontier on each side: left at col 20, right at col 49.
+
+    Behind the left door: 20 unknown columns (cols 0..19, rows 10..19); behind the right one
+    ``right_depth`` unknown columns, then wall. The robot stands nearer the left door.
+    """
+    observed = np.full((30, 80), OCCUPIED, np.uint8)
+    observed[5:25, 20:50] = FREE
+    observed[10:20, 0:20] = UNKNOWN
+    observed[10:20, 50:50 + right_depth] = UNKNOWN
+    predicted = np.where(observed == FREE, 0.0, 1.0).astype(np.float32)
+    predicted[10:20, 0:20] = p_left
+    predicted[10:20, 50:50 + right_depth] = p_right
+    return observed, predicted
+
+
+def test_frontier_points_are_observed_free_next_to_unknown_not_predicted_obstacle():
+    rng = np.random.default_rng(4)
+    observed = rng.choice(np.array([FREE, UNKNOWN, OCCUPIED], np.uint8), size=(30, 30), p=[0.5, 0.4, 0.1])
+    predicted = rng.choice(np.array([0.0, 0.5, 0.9, 0.9001, 1.0], np.float32), size=(30, 30))
+    predicted[observed == FREE] = 0.0
+    predicted[observed == OCCUPIED] = 1.0
+    got = SenseExpoFrontierPolicy().frontier_points(observed, predicted)
+    expected = np.zeros_like(got)
+    for r in range(30):
+        for c in range(30):
+            if observed[r, c] != FREE:
+                continue
+            for rr, cc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
+                if 0 <= rr < 30 and 0 <= cc < 30 and observed[rr, cc] == UNKNOWN and predicted[rr, cc] <= 0.90:
+                    expected[r, c] = True
+    assert got.any() and np.array_equal(got, expected)
+
+
+def test_gain_is_predicted_free_area_behind_each_cluster_within_the_radius():
+    observed, predicted = corridor_scene(p_left=0.25, p_right=0.05, right_depth=10)
+    view = make_view(observed, predicted, robot_rc=(15, 30))
+    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(gain_radius_m=3.0))
+    points = policy.frontier_points(observed, predicted)
+    allowed = np.isfinite(view.cost_weights)
+    clusters, _ = policy.score_by_gain(view, points, 3, allowed, observed == FREE)
+    assert len(clusters.members_rc) == 2
+    left = int(np.argmin(clusters.centroids_rc[:, 1]))
+    right = 1 - left
+    # left: the 3 m (30-step) flood reaches all 10 x 20 cells, each counting 1 - 0.25
+    assert clusters.gains_m2[left] == pytest.approx(10 * 20 * 0.75 * RES_M**2)
+    # right: 10 x 10 cells before the wall, each counting 0.95
+    assert clusters.gains_m2[right] == pytest.approx(10 * 10 * 0.95 * RES_M**2)
+    # a 1 m radius: the flood stops after 10 steps from the door on each side
+    short = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(gain_radius_m=1.0))
+    clusters, _ = short.score_by_gain(view, points, 3, allowed, observed == FREE)
+    left = int(np.argmin(clusters.centroids_rc[:, 1]))
+    assert clusters.gains_m2[left] == pytest.approx(10 * 10 * 0.75 * RES_M**2)
+    # costs are path costs over the cost weights, finite for both doors
+    assert np.all(np.isfinite(clusters.costs_m)) and np.all(clusters.costs_m > 0)
+
+
+def test_never_predicted_cells_count_with_their_own_weight_not_the_prior():
+    observed, predicted = corridor_scene(p_left=0.5, p_right=0.5)
+    was_predicted = np.ones(observed.shape, bool)
+    was_predicted[10:20, 0:20] = False  # left side never predicted (holds the 0.5 prior)
+    view = make_view(observed, predicted, robot_rc=(15, 30), was_predicted=was_predicted)
+    for weight in (0.0, 1.0):
+        policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(unpredicted_free_weight=weight))
+        clusters, _ = policy.score_by_gain(view, policy.frontier_points(observed, predicted), 3,
+                                           np.isfinite(view.cost_weights), observed == FREE)
+        left = int(np.argmin(clusters.centroids_rc[:, 1]))
+        right = 1 - left
+        assert clusters.gains_m2[left] == pytest.approx(200 * weight * RES_M**2)
+        assert clusters.gains_m2[right] == pytest.approx(100 * 0.5 * RES_M**2)
+
+
+def test_a_door_with_a_predicted_wall_right_behind_is_no_frontier_and_a_big_gain_beats_a_short_trip():
+    # right door: one unknown column, predicted wall -> no frontier; left: a big predicted-free room, farther.
+    observed, predicted = corridor_scene(p_left=0.05, p_right=0.95, right_depth=3)
+    view = make_view(observed, predicted, robot_rc=(15, 45))
+    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(utility="difference", gain_weight_m2_per_m=0.1))
+    points = policy.frontier_points(observed, predicted)
+    assert points[:, 20].any() and not points[:, 49].any()
+    policy.act(None, info_for(view))
+    assert policy.goal.cell_rc[1] == 20 and policy.goal.source == "predicted"
+    # when every door is predicted walled, the observed frontier still gives goals (no early stop)
+    observed, predicted = corridor_scene(p_left=0.95, p_right=0.95)
+    view = make_view(observed, predicted, robot_rc=(15, 45))
+    policy = SenseExpoFrontierPolicy()
+    policy.act(None, info_for(view))
+    assert policy.goal is not None and policy.goal.source == "observed" and not policy.done
+    assert policy.goal.cell_rc[1] == 49  # the nearer one: all gains are 0
+
+
+def test_weight_trades_gain_for_path_cost():
+    # left room deep (gain 15 m² at 0.05), right room shallow (gain 4.75 m²); the robot is by the right door
+    observed, predicted = corridor_scene(p_left=0.05, p_right=0.05, right_depth=5)
+    view = make_view(observed, predicted, robot_rc=(15, 46))
+    greedy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(utility="difference", gain_weight_m2_per_m=0.1, gain_radius_m=5.0))
+    greedy.act(None, info_for(view))
+    assert greedy.goal.cell_rc[1] == 20
+    thrifty = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(utility="difference", gain_weight_m2_per_m=8.0, gain_radius_m=5.0))
+    thrifty.act(None, info_for(view))
+    assert thrifty.goal.cell_rc[1] == 49
+    ratio = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(utility="ratio", gain_radius_m=5.0))
+    clusters, _ = ratio.score_by_gain(view, ratio.frontier_points(observed, predicted), 3,
+                                      np.isfinite(view.cost_weights), observed == FREE)
+    np.testing.assert_allclose(clusters.utilities, clusters.gains_m2 / np.maximum(clusters.costs_m, 1.0) - 1e-9 * clusters.costs_m)
+
+
+def test_reselects_when_the_prediction_updates_with_hysteresis():
+    observed, predicted = corridor_scene(p_left=0.05, p_right=0.05, right_depth=20)
+    view = make_view(observed, predicted, robot_rc=(15, 35), prediction_count=1)
+    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(utility="difference", gain_weight_m2_per_m=0.1, switch_margin=0.2))
+    policy.act(None, info_for(view))
+    first = policy.goal.cell_rc
+    assert first[1] in (20, 49)
+    other = 20 if first[1] == 49 else 49
+    # the prediction changes: the current goal's room is now predicted walled (gain ~0.1 of before): switch
+    changed = predicted.copy()
+    if first[1] == 49:
+        changed[10:20, 51:70] = 0.95
+    else:
+        changed[10:20, 0:19] = 0.95
+    policy.act(None, info_for(make_view(observed, changed, robot_rc=(15, 35), prediction_count=2)))
+    assert policy.goal.cell_rc[1] == other
+    # the same maps again without a new prediction: no re-selection, the goal stays
+    policy.act(None, info_for(make_view(observed, predicted, robot_rc=(15, 35), prediction_count=2)))
+    assert policy.goal.cell_rc[1] == other
+    # a new prediction that makes the first room only slightly better (< 20 %): hysteresis keeps the goal
+    slightly = predicted.copy()
+    if other == 20:
+        slightly[10:20, 50:70] = 0.0  # right gain 20.0 vs left 19.0 (x 0.01 m²)
+    else:
+        slightly[10:20, 0:20] = 0.0
+    policy.act(None, info_for(make_view(observed, slightly, robot_rc=(15, 35), prediction_count=3)))
+    assert policy.goal.cell_rc[1] == other
+    # algorithm1 never re-selects while committed
+    literal = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(variant="algorithm1"))
+    literal.act(None, info_for(view))
+    kept = literal.goal.cell_rc
+    literal.act(None, info_for(make_view(observed, changed, robot_rc=(15, 35), prediction_count=2)))
+    assert literal.goal.cell_rc == kept
+
+
+def test_config_errors_name_the_field():
+    with pytest.raises(ConfigError, match="variant"):
+        SenseExpoFrontierConfig(variant="fast")
+    with pytest.raises(ConfigError, match="utility"):
+        SenseExpoFrontierConfig(utility="product")
+    with pytest.raises(ConfigError, match="gain_radius_m"):
+        SenseExpoFrontierConfig(gain_radius_m=0)
+    with pytest.raises(ConfigError, match="unpredicted_free_weight"):
+        SenseExpoFrontierConfig(unpredicted_free_weight=1.5)
+
+
+# ---------------------------------------------------------------------- the oracle predictor
+def test_ground_truth_window_is_the_truth_with_the_outside_occupied():
+    cells = np.full((10, 12), UNKNOWN, np.uint8)
+    cells[2:8, 2:10] = FREE
+    cells[4, 5] = OCCUPIED
+    window = ground_truth_window(cells, (1, 1), 8)  # top-left 4 rows / 4 cols hang off the map
+    assert window.shape == (8, 8) and window.dtype == np.float32
+    assert np.all(window[:3, :] == 1.0) and np.all(window[:, :3] == 1.0)  # off-map
+    np.testing.assert_array_equal(window[3:, 3:], np.where(cells[0:5, 0:5] == FREE, 0.0, 1.0))
+
+
+def test_oracle_refuses_to_run_without_the_env():
+    with pytest.raises(PredictorError, match="ground-truth window"):
+        OraclePredictor()(np.zeros((1, 3, 16, 16), np.float32))
+
+
+def test_oracle_in_the_env_predicts_the_ground_truth_of_every_unobserved_window_cell():
+    env = gymnasium.make("SenseExpo-KTH-v0", predictor="oracle")
+    _, info = env.reset(seed=0, options={"start_index": 0})
+    base = env.unwrapped
+    view = info["planner_view"]
+    assert view.prediction_count == 1 and view.was_predicted.any() and not view.was_predicted.all()
+    truth = np.where(base.grid.cells == FREE, 0.0, 1.0)
+    predicted = view.predicted
+    covered = view.was_predicted
+    np.testing.assert_array_equal(predicted[covered], truth[covered])
+    assert np.all(predicted[~covered & (view.observed == UNKNOWN)] == 0.5)
+    env.close()
+
+
+def test_oracle_ceiling_default_planner_explores_a_real_floor_to_the_end():
+    """With a perfect predictor, the default planner explores a KTH test floor until no observed frontier is left."""
+    floor = next(p for p in list_collection("kth") if p.name == "50052750")
+    env = gymnasium.make("SenseExpo-KTH-v0", predictor="oracle", max_steps=3000, map_source="file", map_path=str(floor))
+    policy = make_policy("senseexpo_frontier")
+    info = run_policy(env, policy, 3000, seed=0, options={"start_index": 0})["last"]
+    assert info["coverage"] >= 0.95, info["coverage"]
+    assert info["step"] < 3000 and (policy.done or info["exploration_complete"] or info["coverage"] == 1.0)
+    env.close()
