@@ -1,6 +1,7 @@
 """The planner comparison on real floors: KTH test floors and MRPB maps, run to the paper's end.
 
-Regenerates ``docs/results/real_floors/`` (tables, figures, per-episode summaries)::
+Regenerates ``docs/results/real_floors/`` (tables, figures, per-episode summaries; the per-step
+``traces.csv`` stays in ``--out``)::
 
     python benchmarks/explore_real_floors.py --out runs/real-floors --docs docs/results/real_floors --workers 2
 
@@ -143,7 +144,9 @@ def main(argv: list[str] | None = None) -> int:
                 episodes += evaluate(policies, maps, starts, seeds, config).episodes
     result = EvaluationResult(episodes)
     docs = Path(args.docs) if args.docs else Path(args.out)
-    result.write_csv(docs)
+    _, summaries = result.write_csv(args.out)  # traces.csv (~100 MB for the full run) stays with the episodes
+    if docs != Path(args.out):
+        atomic_write_bytes(docs / "summaries.csv", summaries.read_bytes())
     _, table = result.write_ratio_table(docs, "nearest_frontier")
     figures = plot_all(result, docs)
     comparison = paper_comparison(result)
