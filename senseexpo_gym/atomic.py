@@ -10,7 +10,7 @@ import os
 import stat
 import tempfile
 from pathlib import Path
-from typing import BinaryIO, Callable
+from typing import Any, BinaryIO, Callable
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], None], mode: int | None = None) -> Path:
@@ -40,3 +40,12 @@ def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], None], mod
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (see :func:`atomic_write`)."""
     return atomic_write(path, lambda stream: stream.write(data))
+
+
+def atomic_save_figure_png(fig: Any, path: str | os.PathLike, dpi: int = 110) -> Path:
+    """Write a matplotlib figure as a PNG atomically (folders created), then close it; returns the path."""
+    import matplotlib.pyplot as plt
+
+    out = atomic_write(path, lambda stream: fig.savefig(stream, format="png", dpi=dpi))
+    plt.close(fig)
+    return out

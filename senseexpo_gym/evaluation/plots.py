@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from senseexpo_gym.atomic import atomic_write
+from senseexpo_gym.atomic import atomic_save_figure_png
 from senseexpo_gym.evaluation.results import EvaluationResult
 
 #: (y-axis label, trace columns): the first column is drawn solid with a 25-75 % band, a second one dashed.
@@ -71,11 +71,7 @@ def plot_dataset(result: EvaluationResult, dataset: str, path: str | os.PathLike
     for ax in np.ravel(axes)[len(PANELS):]:
         ax.axis("off")
     fig.suptitle(f"{dataset}: mean over maps, starts and seeds (band: 25-75 %)")
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write(out, lambda stream: fig.savefig(stream, format="png", dpi=110))
-    plt.close(fig)
-    return out
+    return atomic_save_figure_png(fig, path, dpi=110)
 
 
 def plot_all(result: EvaluationResult, out_dir: str | os.PathLike) -> list[Path]:

@@ -230,7 +230,6 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
         Returns the clusters and the path cost (metres) to ``extra_target_rc`` (inf when not given or unreachable),
         so re-selection can cost the current goal in the same Dijkstra.
         """
-        cfg = self.config
         found = self._dbscan_clusters(points, view.resolution_m, min_samples)
         if found is None:
             return _no_clusters(), np.inf

@@ -40,7 +40,6 @@ seed-3 KTH *training-floor* validation set (its first 256 windows are the model 
 
 from __future__ import annotations
 
-import io
 import math
 import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -50,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from senseexpo_gym.atomic import atomic_write_bytes
+from senseexpo_gym.atomic import atomic_save_figure_png
 from senseexpo_gym.errors import ConfigError, PredictorError
 
 #: Default number of equal-width probability bins of the reliability diagram / ECE.
@@ -454,9 +453,4 @@ def save_reliability_figure(rows: Sequence[Mapping[str, Any]], path: str | os.Pa
     bottom.set_yscale("log")
     bottom.set_xlabel("predicted probability (bin)")
     bottom.set_ylabel("share of cells")
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=110)
-    plt.close(fig)
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    return atomic_write_bytes(out, buffer.getvalue())
+    return atomic_save_figure_png(fig, path, dpi=110)

@@ -7,14 +7,13 @@ probability (white = free, black = occupied). Saved atomically as PNG.
 
 from __future__ import annotations
 
-import io
 import os
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from senseexpo_gym.atomic import atomic_write_bytes
+from senseexpo_gym.atomic import atomic_save_figure_png
 from senseexpo_gym.core.grid import FREE, OCCUPIED
 from senseexpo_gym.errors import ConfigError
 
@@ -60,12 +59,7 @@ def save_prediction_figure(
                 ax.set_title(name, fontsize=8)
     if title:
         fig.suptitle(title, fontsize=9)
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=100)
-    plt.close(fig)
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    return atomic_write_bytes(out, buffer.getvalue())
+    return atomic_save_figure_png(fig, path, dpi=100)
 
 
 def spread_indices(n: int, k: int) -> list[int]:
