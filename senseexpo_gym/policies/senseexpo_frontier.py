@@ -59,7 +59,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import cv2
 import numba
@@ -306,7 +306,7 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
             ("predicted", self.frontier_points(view.observed, view.predicted), self.config.dbscan_min_samples),
             ("observed", None, self.config.dbscan_min_samples),
         ):
-            if points is None:  # fallback: every observed frontier (see module doc)
+            if points is None:  # fallback: the classic observed frontier (see module doc)
                 points = frontier_mask(view.observed)
             extra = current.cell_rc if current is not None and current.source == source else None
             clusters, extra_cost = self.score_by_gain(view, points, min_samples, allowed, standable, extra)
@@ -336,7 +336,7 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
         k = int(np.bincount(votes).argmax())
         return float(self.utility(clusters.gains_m2[k : k + 1], np.array([cost_m]))[0])
 
-    def _reconsider_goal(self, view: PlannerView, allowed_fn) -> None:
+    def _reconsider_goal(self, view: PlannerView, allowed_fn: Callable[[], np.ndarray]) -> None:
         """prediction_gain: when the prediction changed since the goal was chosen, switch if a goal is clearly better."""
         cfg = self.config
         if self.literal or not cfg.reselect_on_prediction or self._goal is None:
