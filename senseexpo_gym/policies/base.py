@@ -25,7 +25,7 @@ import abc
 import math
 import time
 from dataclasses import dataclass, fields
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import cv2
 import numpy as np
@@ -213,16 +213,21 @@ class ExplorationPolicy(abc.ABC):
         """Cells a new goal may take: reachable from the robot and outside every blacklist disc."""
         allowed = reachable_mask(view.cost_weights, view.robot_cell)
         if self._blacklist_m:
-            blocked = np.zeros(view.shape, dtype=np.uint8)
-            radius_cells = int(round(self.config.blacklist_radius_m / view.resolution_m))  # 0: the goal cell itself
-            for x_m, y_m in self._blacklist_m:
-                r, c = view.world_to_cell_index(x_m, y_m)
-                cv2.circle(blocked, (c, r), radius_cells, 1, thickness=-1)
-            allowed &= blocked == 0
+            allowed &= ~discs_mask(view, self._blacklist_m, self.config.blacklist_radius_m)
         return allowed
 
 
 # ---------------------------------------------------------------------- helpers shared by the policies
+def discs_mask(view: PlannerView, centres_m: Sequence[tuple[float, float]], radius_m: float) -> np.ndarray:
+    """(H, W) bool: the cells within ``radius_m`` (rounded to whole cells; 0 = the centre's cell) of any world centre."""
+    blocked = np.zeros(view.shape, dtype=np.uint8)
+    radius_cells = int(round(radius_m / view.resolution_m))
+    for x_m, y_m in centres_m:
+        r, c = view.world_to_cell_index(x_m, y_m)
+        cv2.circle(blocked, (c, r), radius_cells, 1, thickness=-1)
+    return blocked.astype(bool)
+
+
 def planner_view_of(info: Mapping[str, Any]) -> PlannerView:
     """``info["planner_view"]``, or a :class:`ConfigError` saying the env does not provide one."""
     view = info.get("planner_view") if isinstance(info, Mapping) else None

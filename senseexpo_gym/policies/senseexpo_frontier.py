@@ -61,7 +61,6 @@ import math
 from dataclasses import dataclass
 from typing import Any, Callable
 
-import cv2
 import numba
 import numpy as np
 
@@ -69,7 +68,7 @@ from senseexpo_gym.core.frontiers import boundary_mask, frontier_mask
 from senseexpo_gym.core.grid import FREE, UNKNOWN
 from senseexpo_gym.core.planner_view import PlannerView
 from senseexpo_gym.metrics import PRED_FREE_BELOW, PRED_OBSTACLE_ABOVE
-from senseexpo_gym.policies.base import ExplorationPolicy, FrontierGoal, PolicyConfig, is_real, snap_goal_cell
+from senseexpo_gym.policies.base import ExplorationPolicy, FrontierGoal, PolicyConfig, discs_mask, is_real, snap_goal_cell
 from senseexpo_gym.policies.path_costs import path_costs_to_m
 
 FREE_REGIONS = ("observed", "predicted")
@@ -326,12 +325,12 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
         if not clusters.members_rc:
             return -np.inf
         h, w = view.shape
-        label_of = {}
+        label_of = np.full(h * w, -1, dtype=np.int64)
         for k, members in enumerate(clusters.members_rc):
-            for flat in (members[:, 0] * w + members[:, 1]).tolist():
-                label_of[flat] = k
-        votes = [label_of[f] for f in (current.members_rc[:, 0] * w + current.members_rc[:, 1]).tolist() if f in label_of]
-        if not votes:
+            label_of[members[:, 0] * w + members[:, 1]] = k
+        votes = label_of[current.members_rc[:, 0] * w + current.members_rc[:, 1]]
+        votes = votes[votes >= 0]
+        if votes.size == 0:
             return -np.inf
         k = int(np.bincount(votes).argmax())
         return float(self.utility(clusters.gains_m2[k : k + 1], np.array([cost_m]))[0])
@@ -350,12 +349,7 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
         tabu = [(x, y) for x, y, _ in self._abandoned
                 if sum(math.hypot(x - x2, y - y2) <= radius_m for x2, y2, _ in self._abandoned) >= cfg.reselect_tabu_after]
         if tabu:  # places re-selection gave up often lately are no re-selection candidates
-            blocked = np.zeros(view.shape, dtype=np.uint8)
-            radius_cells = int(round(radius_m / view.resolution_m))
-            for x_m, y_m in tabu:
-                r, c = view.world_to_cell_index(x_m, y_m)
-                cv2.circle(blocked, (c, r), radius_cells, 1, thickness=-1)
-            allowed = allowed & (blocked == 0)
+            allowed = allowed & ~discs_mask(view, tabu, radius_m)
         best, current_utility = self._select_by_gain(view, allowed, self._goal)
         if best is None or best.cell_rc == self._goal.cell_rc:
             return

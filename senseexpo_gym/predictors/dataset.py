@@ -35,8 +35,9 @@ import numpy as np
 
 from senseexpo_gym.atomic import atomic_write, atomic_write_bytes
 from senseexpo_gym.core.frontiers import frontier_regions
-from senseexpo_gym.core.grid import FREE, OccupancyGrid
+from senseexpo_gym.core.grid import OccupancyGrid
 from senseexpo_gym.errors import ConfigError, MapFormatError, MapNotFoundError
+from senseexpo_gym.predictors.oracle import ground_truth_window
 
 DATASET_FORMAT = "senseexpo_gym.predictor_dataset"
 DATASET_FORMAT_VERSION = 1
@@ -113,18 +114,6 @@ def floor_name(path: Path) -> str:
     return path.name if path.is_dir() else path.stem
 
 
-def ground_truth_window(grid: OccupancyGrid, centre_rc: tuple[int, int], out: np.ndarray) -> np.ndarray:
-    """Fill the uint8 (S, S) ``out`` with 1 where the ground truth around ``centre_rc`` is not free (off-map = 1)."""
-    s = out.shape[0]
-    h, w = grid.shape
-    r0, c0 = int(centre_rc[0]) - s // 2, int(centre_rc[1]) - s // 2
-    out.fill(1)
-    rr0, rr1, cc0, cc1 = max(r0, 0), min(r0 + s, h), max(c0, 0), min(c0 + s, w)
-    if rr0 < rr1 and cc0 < cc1:
-        out[rr0 - r0 : rr1 - r0, cc0 - c0 : cc1 - c0] = grid.cells[rr0:rr1, cc0:cc1] != FREE
-    return out
-
-
 def _action_for_cell(grid: OccupancyGrid, row: float, col: float) -> np.ndarray:
     """The env action (normalised goal in [-1, 1]^2) that commands the centre of cell (row, col)."""
     h, w = grid.shape
@@ -182,7 +171,7 @@ class FloorSimulator:
         for centre in self.drive(seed, rng):
             if rng.random() < self.driver.record_probability:
                 self.env._belief.local_window_into(centre, window_buf)
-                ground_truth_window(self.env.grid, centre, label_buf)
+                ground_truth_window(self.env.grid.cells, centre, label_buf.shape[0], out=label_buf)
                 yield centre
                 recorded += 1
                 if recorded >= self.driver.samples_per_episode:
