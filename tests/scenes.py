@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
-from senseexpo_gym.core.grid import FREE, OCCUPIED, Pose
+from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, Pose
 from senseexpo_gym.core.planner_view import PlannerView
 from senseexpo_gym.robot.costmap import InflatedCostMap
 
@@ -45,3 +45,33 @@ def run_policy(env: Any, policy: Any, steps: int, seed: int = 0, options: dict |
         if terminated or truncated:
             break
     return {"first": first, "last": info}
+
+
+def info_for(view: PlannerView, **flags: Any) -> dict:
+    """The info dict a policy reads: the view and no navigation event unless ``flags`` sets one."""
+    return {"planner_view": view, "goal_reached": False, "goal_unreachable": False, "blocked": False, **flags}
+
+
+def random_belief(seed: int, predicted_values, shape=(30, 30)) -> tuple[np.ndarray, np.ndarray]:
+    """A random observed map (free / unknown / occupied 50 / 40 / 10 %) and predictions drawn from ``predicted_values``
+    (observed cells certain: free 0, occupied 1)."""
+    rng = np.random.default_rng(seed)
+    observed = rng.choice(np.array([FREE, UNKNOWN, OCCUPIED], np.uint8), size=shape, p=[0.5, 0.4, 0.1])
+    predicted = rng.choice(np.asarray(predicted_values, np.float32), size=shape)
+    predicted[observed == FREE] = 0.0
+    predicted[observed == OCCUPIED] = 1.0
+    return observed, predicted
+
+
+def brute_force_boundary(observed: np.ndarray, neighbour_qualifies: Callable[[int, int], bool]) -> np.ndarray:
+    """Observed FREE cells with a 4-neighbour (r, c) on the map for which ``neighbour_qualifies(r, c)`` holds, cell by cell."""
+    h, w = observed.shape
+    expected = np.zeros((h, w), dtype=bool)
+    for r in range(h):
+        for c in range(w):
+            if observed[r, c] != FREE:
+                continue
+            for rr, cc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
+                if 0 <= rr < h and 0 <= cc < w and neighbour_qualifies(rr, cc):
+                    expected[r, c] = True
+    return expected

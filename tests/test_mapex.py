@@ -16,7 +16,7 @@ from senseexpo_gym.policies.mapex import mapex_frontier_mask, mapex_region_goals
 from senseexpo_gym.policies.visibility import visibility_mask, visible_unknown_sums
 from senseexpo_gym.predictors.base import Predictor
 from senseexpo_gym.predictors.heuristic import SmoothingPredictor, UniformPredictor
-from scenes import RES_M, planner_view, run_policy
+from scenes import RES_M, info_for, planner_view, run_policy
 
 
 def make_view(observed, robot_rc, sensor_range_m=2.5, step=0):
@@ -24,7 +24,7 @@ def make_view(observed, robot_rc, sensor_range_m=2.5, step=0):
 
 
 def goal_of(policy, view):
-    policy.act(None, {"planner_view": view, "goal_reached": False, "goal_unreachable": False, "blocked": False})
+    policy.act(None, info_for(view))
     return policy.goal.cell_rc if policy.goal else None
 
 

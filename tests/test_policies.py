@@ -15,15 +15,11 @@ from senseexpo_gym.policies import (
 from senseexpo_gym.policies.path_costs import best_gain_per_cost, path_cost_field_m, path_costs_to_m, reachable_mask
 from senseexpo_gym.predictors.base import Predictor
 from senseexpo_gym.predictors.heuristic import UniformPredictor
-from scenes import RES_M, planner_view
+from scenes import RES_M, brute_force_boundary, info_for, planner_view, random_belief
 
 
 def make_view(observed, predicted=None, robot_rc=(5, 5), sensor_range_m=4.0, step=0, unknown_cost=2.0):
     return planner_view(observed, predicted, robot_rc, sensor_range_m, step, unknown_cost)
-
-
-def info_for(view, **flags):
-    return {"planner_view": view, "goal_reached": False, "goal_unreachable": False, "blocked": False, **flags}
 
 
 def goal_cell(policy, view, **flags):
@@ -37,21 +33,9 @@ ALGORITHM1 = SenseExpoFrontierConfig(variant="algorithm1")
 
 
 def test_senseexpo_frontier_points_are_observed_free_next_to_predicted_uncertain():
-    rng = np.random.default_rng(3)
-    observed = rng.choice(np.array([FREE, UNKNOWN, OCCUPIED], np.uint8), size=(30, 30), p=[0.5, 0.4, 0.1])
-    predicted = rng.choice(np.array([0.0999, 0.10, 0.5, 0.90, 0.9001], np.float32), size=(30, 30))
-    predicted[observed == FREE] = 0.0
-    predicted[observed == OCCUPIED] = 1.0
-    policy = SenseExpoFrontierPolicy(ALGORITHM1)
-    got = policy.frontier_points(observed, predicted)
-    expected = np.zeros_like(got)
-    for r in range(30):
-        for c in range(30):
-            if observed[r, c] != FREE:
-                continue
-            for rr, cc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
-                if 0 <= rr < 30 and 0 <= cc < 30 and 0.10 <= predicted[rr, cc] <= 0.90:
-                    expected[r, c] = True
+    observed, predicted = random_belief(3, [0.0999, 0.10, 0.5, 0.90, 0.9001])
+    got = SenseExpoFrontierPolicy(ALGORITHM1).frontier_points(observed, predicted)
+    expected = brute_force_boundary(observed, lambda r, c: 0.10 <= predicted[r, c] <= 0.90)
     assert got.any() and np.array_equal(got, expected)
 
 

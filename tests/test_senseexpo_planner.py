@@ -12,7 +12,7 @@ from senseexpo_gym.errors import ConfigError, PredictorError
 from senseexpo_gym.loaders import list_collection
 from senseexpo_gym.policies import SenseExpoFrontierConfig, SenseExpoFrontierPolicy, make_policy
 from senseexpo_gym.predictors.oracle import OraclePredictor, ground_truth_window
-from scenes import RES_M, planner_view, run_policy
+from scenes import RES_M, brute_force_boundary, info_for, planner_view, random_belief, run_policy
 
 
 def make_view(observed, predicted, robot_rc, was_predicted=None, prediction_count=1):
@@ -21,10 +21,6 @@ def make_view(observed, predicted, robot_rc, was_predicted=None, prediction_coun
         was_predicted = np.ones(np.shape(observed), bool)
     return planner_view(observed, predicted, robot_rc, sensor_range_m=20.0, was_predicted=was_predicted,
                         prediction_count=prediction_count)
-
-
-def info_for(view):
-    return {"planner_view": view, "goal_reached": False, "goal_unreachable": False, "blocked": False}
 
 
 def corridor_scene(p_left=0.05, p_right=0.05, right_depth=10):
@@ -44,20 +40,9 @@ def corridor_scene(p_left=0.05, p_right=0.05, right_depth=10):
 
 
 def test_frontier_points_are_observed_free_next_to_unknown_not_predicted_obstacle():
-    rng = np.random.default_rng(4)
-    observed = rng.choice(np.array([FREE, UNKNOWN, OCCUPIED], np.uint8), size=(30, 30), p=[0.5, 0.4, 0.1])
-    predicted = rng.choice(np.array([0.0, 0.5, 0.9, 0.9001, 1.0], np.float32), size=(30, 30))
-    predicted[observed == FREE] = 0.0
-    predicted[observed == OCCUPIED] = 1.0
+    observed, predicted = random_belief(4, [0.0, 0.5, 0.9, 0.9001, 1.0])
     got = SenseExpoFrontierPolicy().frontier_points(observed, predicted)
-    expected = np.zeros_like(got)
-    for r in range(30):
-        for c in range(30):
-            if observed[r, c] != FREE:
-                continue
-            for rr, cc in ((r - 1, c), (r + 1, c), (r, c - 1), (r, c + 1)):
-                if 0 <= rr < 30 and 0 <= cc < 30 and observed[rr, cc] == UNKNOWN and predicted[rr, cc] <= 0.90:
-                    expected[r, c] = True
+    expected = brute_force_boundary(observed, lambda r, c: observed[r, c] == UNKNOWN and predicted[r, c] <= 0.90)
     assert got.any() and np.array_equal(got, expected)
 
 
