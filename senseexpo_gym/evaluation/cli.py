@@ -18,7 +18,7 @@ from typing import Sequence
 
 from senseexpo_gym.errors import ConfigError, SenseExpoError
 from senseexpo_gym.evaluation.plots import plot_all
-from senseexpo_gym.evaluation.runner import EvaluationConfig, PolicySpec, evaluate, procedural_maps
+from senseexpo_gym.evaluation.runner import EvaluationConfig, PolicySpec, env_config_for, evaluate, procedural_maps
 from senseexpo_gym.policies import POLICY_NAMES
 
 #: ``--quick``: three procedural houses and two procedural office floors, every policy, one seed,
@@ -73,14 +73,7 @@ def _env_predictor_spec(env_id: str, env_overrides: dict):
     if "predictor" in env_overrides:
         return env_overrides["predictor"]
     try:
-        import gymnasium as gym
-
-        import senseexpo_gym  # noqa: F401  (registers the env ids)
-        from senseexpo_gym.envs.config import make_config
-
-        kwargs = dict(gym.spec(env_id).kwargs)
-        preset = kwargs.pop("preset", "default")
-        return make_config(preset, **{k: v for k, v in kwargs.items() if k != "render_mode"}).predictor
+        return env_config_for(env_id, {}).predictor
     except Exception:  # noqa: BLE001 - an unknown env id fails later with its own message
         return None
 

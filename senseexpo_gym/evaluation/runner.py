@@ -22,7 +22,7 @@ import multiprocessing
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -33,6 +33,9 @@ from senseexpo_gym.evaluation.results import (
 )
 from senseexpo_gym.policies import POLICY_NAMES, ExplorationPolicy, make_policy
 from senseexpo_gym.predictors.registry import make_predictor
+
+if TYPE_CHECKING:
+    from senseexpo_gym.envs.config import ExplorationConfig
 
 
 @dataclass(frozen=True)
@@ -138,14 +141,21 @@ def parse_map_spec(text: str) -> list[MapSpec]:
     return [MapSpec(label, "files", {"map_source": "file", "map_path": str(path)})]
 
 
-def published_start_count(env_id: str, env_kwargs: dict[str, Any]) -> int:
-    """How many published start poses the map selected by ``env_kwargs`` has (loads it the way the env does)."""
+def env_config_for(env_id: str, env_kwargs: dict[str, Any]) -> "ExplorationConfig":
+    """The :class:`ExplorationConfig` that ``gym.make(env_id, **env_kwargs)`` builds (registered kwargs, then these)."""
+    import senseexpo_gym  # noqa: F401  (registers the env ids)
     from senseexpo_gym.envs.config import make_config
-    from senseexpo_gym.envs.map_source import MapSource
 
     kwargs = {**gym.spec(env_id).kwargs, **env_kwargs}
     preset = kwargs.pop("preset", "default")
-    config = make_config(preset, **{k: v for k, v in kwargs.items() if k != "render_mode"})
+    return make_config(preset, **{k: v for k, v in kwargs.items() if k != "render_mode"})
+
+
+def published_start_count(env_id: str, env_kwargs: dict[str, Any]) -> int:
+    """How many published start poses the map selected by ``env_kwargs`` has (loads it the way the env does)."""
+    from senseexpo_gym.envs.map_source import MapSource
+
+    config = env_config_for(env_id, env_kwargs)
     _, grid = MapSource(dataclasses.replace(config, map_pick="fixed")).pick(np.random.default_rng(0), None)
     return len(grid.start_poses)
 
