@@ -34,7 +34,8 @@ from senseexpo_gym.policies import ExplorationPolicy, make_policy
 #: The configuration every sweep varies around, spelled out in full so that a later change of a
 #: default never makes a stored episode look like the same configuration.
 BASE: dict[str, Any] = {"utility": "ratio", "min_cost_m": 1.0, "gain_radius_m": 8.0, "unpredicted_free_weight": 0.5,
-                        "switch_margin": 0.2, "dbscan_eps_m": 0.3, "dbscan_min_samples": 3, "reselect_on_prediction": True}
+                        "switch_margin": 0.2, "dbscan_eps_m": 0.3, "dbscan_min_samples": 3, "reselect_on_prediction": True,
+                        "reselect_tabu_steps": 100, "reselect_tabu_radius_m": 2.0, "reselect_tabu_after": 2, "pocket_radius_m": 0.0}
 #: The paper's utility form ``gain - w * cost`` at these weights (m² per metre), the rest as BASE.
 DIFFERENCE_WEIGHTS = [1.0, 2.0, 4.0]
 #: One-at-a-time variations around BASE: parameter -> values tried.
@@ -47,6 +48,7 @@ SWEEP: dict[str, list[Any]] = {
     "reselect_on_prediction": [False],
     "reselect_tabu_steps": [0, 20, 50],
     "reselect_tabu_after": [1],
+    "pocket_radius_m": [3.0, 6.0],
 }
 LEVELS = (0.8, 0.9)
 
@@ -89,10 +91,10 @@ def first_step_at(trace: dict[str, list], column: str, level: float) -> int | No
     return None
 
 
-def paired_ratios(result, policy: str, reference: str = "nearest_frontier", column: str = "coverage") -> dict[float, tuple[float, int]]:
-    """Level -> (mean of T_policy / T_reference over episodes where both reach it, number of such episodes)."""
+def paired_ratios(episodes, policy: str, reference: str = "nearest_frontier", column: str = "coverage") -> dict[float, tuple[float, int]]:
+    """Level -> (mean of T_policy / T_reference over the episodes where both reach it, number of such episodes)."""
     by_key: dict[tuple, dict[str, Any]] = {}
-    for record in result.episodes:
+    for record in episodes:
         if record.termination == "error":
             continue
         k = (record.key.map, record.key.start, record.key.seed)
@@ -109,42 +111,74 @@ def paired_ratios(result, policy: str, reference: str = "nearest_frontier", colu
     return out
 
 
+#: Env parameters swept one at a time with the base planner (the window's side in cells and how
+#: often the predictor runs). Nearest frontier never reads the prediction, so its episodes from
+#: the base env are the reference for these groups too (its trajectory is the same in each).
+ENV_SWEEP: dict[str, list[Any]] = {"predict_every_steps": [1, 10], "window_cells": [192, 320]}
+
+
+def paired_rows(reference, result, names: list[str]) -> list[tuple[str, dict[float, tuple[float, int]], float]]:
+    """Per configuration name: the paired T80 / T90 ratios against ``reference``'s nearest frontier and the mean final coverage."""
+    rows = []
+    for name in names:
+        policy = f"sx[{name}]"
+        episodes = reference.episodes if result is reference else \
+            [*(r for r in reference.episodes if r.key.policy == "nearest_frontier"), *(r for r in result.episodes if r.key.policy == policy)]
+        finals = [r.summary.final_coverage for r in result.episodes if r.key.policy == policy]
+        rows.append((name, paired_ratios(episodes, policy), float(np.mean(finals)) if finals else math.nan))
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--floors", type=int, default=8, help="KTH XML training floors (seeded subset)")
     parser.add_argument("--procedural", type=int, default=2, help="procedural offices and houses (each)")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1], help="episode seeds (each draws a random start)")
     parser.add_argument("--map-seed", type=int, default=0, help="seed of the floor subset")
-    parser.add_argument("--predictor", default="senseexpo-s", help="env predictor (name or checkpoint)")
+    parser.add_argument("--predictor", default="senseexpo-s", help="env predictor of the sweep (name or checkpoint)")
     parser.add_argument("--max-steps", type=int, default=3000)
     parser.add_argument("--workers", type=int, default=1)
-    parser.add_argument("--only", nargs="*", help="sweep only these parameters")
+    parser.add_argument("--only", nargs="*", help="sweep only these planner parameters (none: every one)")
+    parser.add_argument("--env-sweep", action="store_true", help="also sweep the env's predict_every_steps and window_cells (ENV_SWEEP)")
+    parser.add_argument("--predictors", nargs="*", default=[],
+                        help="also run the base planner and Algorithm 1 with each of these predictors (which predictor plans fastest)")
     parser.add_argument("--out", default="runs/tune-senseexpo")
     args = parser.parse_args(argv)
 
     maps = training_maps(args.floors, args.procedural, args.map_seed)
     configs = configurations(args.only)
-    policies = ["nearest_frontier"] + [PolicySpec(f"sx[{name}]", overrides, functools.partial(senseexpo_with, overrides))
-                                       for name, overrides in configs.items()]
-    config = EvaluationConfig(env_overrides={"predictor": args.predictor}, max_steps=args.max_steps,
-                              workers=args.workers, out_dir=args.out)
-    result = evaluate(policies, maps, starts=[None], seeds=args.seeds, config=config)
 
-    rows = []
-    for name in configs:
-        policy = f"sx[{name}]"
-        ratios = paired_ratios(result, policy)
-        finals = [r.summary.final_coverage for r in result.episodes if r.key.policy == policy]
-        rows.append((name, ratios, float(np.mean(finals)) if finals else math.nan))
+    def run(env_overrides: dict[str, Any], named: dict[str, dict[str, Any]], folder: str, with_reference: bool):
+        policies = (["nearest_frontier"] if with_reference else []) + [
+            PolicySpec(f"sx[{name}]", overrides, functools.partial(senseexpo_with, overrides)) for name, overrides in named.items()]
+        config = EvaluationConfig(env_overrides=env_overrides, max_steps=args.max_steps, workers=args.workers,
+                                  out_dir=str(Path(args.out) / folder) if folder else args.out)
+        return evaluate(policies, maps, starts=[None], seeds=args.seeds, config=config)
+
+    base_env = {"predictor": args.predictor}
+    reference = run(base_env, configs, "", with_reference=True)
+    sections = [(f"Planner parameters (env predictor {args.predictor})", paired_rows(reference, reference, list(configs)))]
+    if args.env_sweep:
+        rows = []
+        for name, values in ENV_SWEEP.items():
+            for value in values:
+                group = run({**base_env, name: value}, {"base": dict(BASE)}, f"env-{name}={value}", with_reference=False)
+                rows += [(f"{name}={value}", *row[1:]) for row in paired_rows(reference, group, ["base"])]
+        sections.append((f"Env parameters, base planner (predictor {args.predictor}; defaults predict_every_steps=5, window_cells=256)", rows))
+    for predictor in args.predictors:
+        group = run({"predictor": predictor}, {"base": dict(BASE), "algorithm1": {"variant": "algorithm1"}},
+                    f"predictor-{Path(predictor).stem}", with_reference=False)
+        sections.append((f"Predictor {predictor}", paired_rows(reference, group, ["base", "algorithm1"])))
+
+    finals_nf = [r.summary.final_coverage for r in reference.episodes if r.key.policy == "nearest_frontier"]
     lines = [f"Sensitivity of the SenseExpo planner on training maps ({len(maps)} maps x {len(args.seeds)} seeds, "
-             f"predictor {args.predictor}, cap {args.max_steps} steps): paired mean T / nearest frontier's T "
-             "(observed coverage)", "",
-             "| configuration | T80 ratio (n) | T90 ratio (n) | mean final coverage |", "|---|---|---|---|"]
-    for name, ratios, final in rows:
-        cells = [f"{ratios[level][0]:.3f} ({ratios[level][1]})" for level in LEVELS]
-        lines.append(f"| {name} | {cells[0]} | {cells[1]} | {final:.3f} |")
-    finals_nf = [r.summary.final_coverage for r in result.episodes if r.key.policy == "nearest_frontier"]
-    lines.append(f"| nearest_frontier | 1 | 1 | {np.mean(finals_nf):.3f} |")
+             f"cap {args.max_steps} steps): paired mean T / nearest frontier's T (observed coverage)"]
+    for title, rows in sections:
+        lines += ["", f"### {title}", "", "| configuration | T80 ratio (n) | T90 ratio (n) | mean final coverage |", "|---|---|---|---|"]
+        for name, ratios, final in rows:
+            cells = [f"{ratios[level][0]:.3f} ({ratios[level][1]})" for level in LEVELS]
+            lines.append(f"| {name} | {cells[0]} | {cells[1]} | {final:.3f} |")
+        lines.append(f"| nearest_frontier | 1 | 1 | {np.mean(finals_nf):.3f} |")
     text = "\n".join(lines) + "\n"
     atomic_write_bytes(Path(args.out) / "sensitivity.md", text.encode())
     print(text)

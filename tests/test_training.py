@@ -15,6 +15,7 @@ from senseexpo_gym.predictors.checkpoint import load_checkpoint, save_checkpoint
 from senseexpo_gym.predictors.cli import dataset_main, eval_main, train_main
 from senseexpo_gym.predictors.dataset import (
     WindowDataset,
+    floor_subset,
     generate_dataset,
     load_split_arrays,
     pack_samples,
@@ -122,6 +123,36 @@ def test_training_lowers_the_loss_and_resumes_identically(tiny_dataset, tmp_path
     state_b = torch.load(resume_path(resumed.checkpoint), weights_only=True)
     for name, tensor in state_a["discriminator"].items():
         assert torch.equal(tensor, state_b["discriminator"][name]), name
+
+
+def test_floor_subsets_are_disjoint_and_cover_the_split(data_root):
+    floors = split_maps("train", data_root)
+    subsets = [floor_subset(floors, f"{k}/3") for k in range(3)]
+    names = [{str(p) for p in subset} for subset in subsets]
+    assert all(len(n) >= len(floors) // 3 for n in names)
+    assert not (names[0] & names[1]) and not (names[0] & names[2]) and not (names[1] & names[2])
+    assert set().union(*names) == {str(p) for p in floors}
+    assert floor_subset(list(reversed(floors)), "1/3") == subsets[1]  # by name, not by the order given
+    for bad in ("3/3", "1", "a/b", "0/1"):
+        with pytest.raises(ConfigError, match="floor subset"):
+            floor_subset(floors, bad)
+
+
+@pytest.mark.filterwarnings("ignore:training without the ResNetPL")
+def test_init_from_fine_tunes_the_given_checkpoint(tiny_dataset, tmp_path):
+    torch.manual_seed(123)
+    start = save_checkpoint(tmp_path / "start.pt", build_generator("senseexpo-s", WINDOW_CELLS))
+    common = {"data_dir": str(tiny_dataset), "arch": "senseexpo-s", "steps": 1, "batch_size": 2, "lr": 1e-12, "adv_weight": 0.0,
+              "bce_weight": 1.0, "progress": False}
+    tuned = train(TrainConfig(out=str(tmp_path / "tuned.pt"), init_from=str(start), **common))
+    fresh = train(TrainConfig(out=str(tmp_path / "fresh.pt"), **common))
+    a, b, c = (torch.load(p, weights_only=True)["state_dict"] for p in (start, tuned.checkpoint, fresh.checkpoint))
+    conv = next(name for name, tensor in a.items() if tensor.ndim == 4)
+    assert torch.allclose(a[conv], b[conv], atol=1e-6) and not torch.allclose(a[conv], c[conv], atol=1e-3)
+    with pytest.raises(ConfigError, match="init_from"):
+        train(TrainConfig(out=str(tmp_path / "x.pt"), init_from=str(tmp_path / "missing.pt"), **common))
+    with pytest.raises(PredictorError, match="architecture"):
+        train(TrainConfig(out=str(tmp_path / "y.pt"), init_from=str(start), **{**common, "arch": "unet-s"}))
 
 
 @pytest.mark.parametrize("arch, transformer, ffc", [

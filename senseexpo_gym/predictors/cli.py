@@ -48,6 +48,7 @@ def dataset_main(argv: Sequence[str] | None = None) -> int:
         SPLITS,
         default_dataset_dir,
         generate_dataset,
+        floor_subset,
         split_maps,
     )
     from senseexpo_gym.predictors.global_maps import generate_global_dataset
@@ -63,6 +64,8 @@ def dataset_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--window-cells", type=int, default=256, help="window side in 0.1 m cells")
     parser.add_argument("--shard-samples", type=int, default=500)
     parser.add_argument("--data-root", type=Path, default=None, help="folder holding kth/ and houseexpo/ (default: $SENSEEXPO_DATA or ../shared/maps)")
+    parser.add_argument("--floor-subset", default=None, metavar="K/N",
+                        help="use only the K-th of N disjoint floor subsets of the split (every N-th floor by name), e.g. for ensemble members")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     if not args.global_maps and args.samples is None:
@@ -71,6 +74,8 @@ def dataset_main(argv: Sequence[str] | None = None) -> int:
     out = args.out if args.out is not None else default_dataset_dir(name)
     try:
         maps = split_maps(args.split, args.data_root)
+        if args.floor_subset is not None:
+            maps = floor_subset(maps, args.floor_subset)
         if args.global_maps:
             manifest = generate_global_dataset(maps, out, args.seed, episodes_per_map=args.episodes_per_map, split=args.split,
                                                progress=not args.no_progress)
@@ -80,6 +85,7 @@ def dataset_main(argv: Sequence[str] | None = None) -> int:
         manifest = generate_dataset(
             maps, out, args.samples, args.seed, split=args.split,
             window_cells=args.window_cells, shard_samples=args.shard_samples, progress=not args.no_progress,
+            floor_subset=args.floor_subset,
         )
     except (SenseExpoError, ValueError, FileNotFoundError) as exc:
         return _fail(str(exc))
@@ -119,8 +125,8 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--val-data", dest="val_dir", default=None, help="validation dataset folder (PSNR / SSIM every --val-every steps)")
     parser.add_argument("--out", default=None, help="model checkpoint to write (.pt)")
     for name in ("arch", "steps", "time_budget_s", "batch_size", "lr", "disc_lr", "adv_weight", "resnet_pl_weight", "l1_weight", "bce_weight",
-                 "seed", "val_every", "val_samples", "checkpoint_every", "num_threads", "device"):
-        kind = {"arch": str, "device": str, "steps": int, "batch_size": int, "seed": int, "val_every": int, "val_samples": int,
+                 "seed", "val_every", "val_samples", "checkpoint_every", "num_threads", "device", "init_from"):
+        kind = {"arch": str, "device": str, "init_from": str, "steps": int, "batch_size": int, "seed": int, "val_every": int, "val_samples": int,
                 "checkpoint_every": int, "num_threads": int}.get(name, float)
         parser.add_argument("--" + name.replace("_", "-"), dest=name, type=kind, default=None, help=f"default {fields[name].default!r}")
     parser.add_argument("--no-progress", action="store_true")

@@ -109,6 +109,26 @@ def split_maps(split: str, root: str | os.PathLike | None = None) -> list[Path]:
     raise ConfigError(f"unknown dataset split {split!r}; known: {', '.join(SPLITS)}")
 
 
+def floor_subset(maps: Sequence[Path], subset: str) -> list[Path]:
+    """The ``K/N`` subset of ``maps``: every N-th floor by sorted floor name, starting at the K-th (0-based).
+
+    The N subsets of one split are disjoint and together hold every floor; MapEx-style ensembles
+    train one member per subset so the members disagree where the floors they saw differ.
+    """
+    k_text, slash, n_text = str(subset).partition("/")
+    try:
+        k, n = int(k_text), int(n_text)
+    except ValueError:
+        k = n = -1
+    if not slash or n < 2 or not 0 <= k < n:
+        raise ConfigError(f"floor subset {subset!r} must be K/N with N >= 2 and 0 <= K < N, e.g. 0/3")
+    ordered = sorted(maps, key=lambda p: (floor_name(Path(p)), str(p)))
+    chosen = [Path(p) for i, p in enumerate(ordered) if i % n == k]
+    if not chosen:
+        raise ConfigError(f"floor subset {subset} of {len(ordered)} floors is empty")
+    return chosen
+
+
 def floor_name(path: Path) -> str:
     """The floor's name as the test-split rule compares it: a KTH grid folder's name, else the file stem."""
     return path.name if path.is_dir() else path.stem
@@ -219,6 +239,7 @@ def generate_dataset(
     shard_samples: int = 500,
     driver: DriverConfig = DriverConfig(),
     progress: bool = False,
+    floor_subset: str | None = None,
 ) -> dict[str, Any]:
     """Drive exploring episodes on ``maps`` (a random floor and start per episode) until ``samples`` are stored in ``out_dir``.
 
@@ -283,6 +304,7 @@ def generate_dataset(
         "format": DATASET_FORMAT,
         "format_version": DATASET_FORMAT_VERSION,
         "split": split,
+        "floor_subset": floor_subset,
         "seed": int(seed),
         "samples": stored,
         "window_cells": s,

@@ -55,7 +55,7 @@ import torch.nn.functional as F
 from senseexpo_gym.atomic import atomic_write
 from senseexpo_gym.errors import ConfigError, MapNotFoundError, PredictorError
 from senseexpo_gym.predictors.base import UNCERTAIN_CHANNEL
-from senseexpo_gym.predictors.checkpoint import save_checkpoint
+from senseexpo_gym.predictors.checkpoint import load_weights_into, save_checkpoint
 from senseexpo_gym.predictors.dataset import WindowDataset, load_split_arrays
 from senseexpo_gym.predictors.metrics import psnr, ssim
 from senseexpo_gym.predictors.nets import (
@@ -93,7 +93,9 @@ class TrainConfig:
     ``arch`` is ``<family>-<size>``: senseexpo-s|m|l, unet-s|m|l, lama-s|m|l, and the ablation
     variants senseexpo-transformer-only-*, senseexpo-ffc-only-*, senseexpo-backbone-*. Training stops
     after ``steps`` generator steps or ``time_budget_s`` seconds of training (cumulative over
-    resumes), whichever comes first.
+    resumes), whichever comes first. ``init_from`` (a checkpoint path or a shipped predictor name
+    such as ``senseexpo-s``) starts the generator from those weights: fine-tuning, e.g. with a BCE
+    term added to a model trained with the paper's loss. The discriminator starts afresh.
     """
 
     data_dir: str
@@ -116,6 +118,7 @@ class TrainConfig:
     num_threads: int = 1
     device: str = "auto"
     progress: bool = True
+    init_from: str | None = None
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> ConfigError:
@@ -295,7 +298,10 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
         val_windows, val_labels = load_split_arrays(config.val_dir, limit=config.val_samples)
 
     torch.manual_seed(config.seed)
-    generator = build_generator(config.arch, window_cells).to(device)
+    generator = build_generator(config.arch, window_cells)
+    if config.init_from is not None:
+        load_weights_into(_init_checkpoint_path(config.init_from), generator)
+    generator = generator.to(device)
     discriminator = PatchDiscriminator(DiscriminatorConfig()).to(device)
     opt_g = torch.optim.Adam(generator.parameters(), lr=config.lr, betas=(0.5, 0.999))
     opt_d = torch.optim.Adam(discriminator.parameters(), lr=config.disc_lr, betas=(0.5, 0.999))
@@ -376,6 +382,19 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
     bar.close()
     save()
     return TrainResult(step=step, elapsed_s=elapsed_s, checkpoint=out, history=history, last_losses=terms)
+
+
+def _init_checkpoint_path(spec: str) -> Path:
+    """``init_from`` as a file: a shipped predictor name (``senseexpo-s``) or a checkpoint path; a clear error otherwise."""
+    from senseexpo_gym.predictors.pretrained import PRETRAINED, pretrained_checkpoint_path
+
+    if spec in PRETRAINED:
+        return pretrained_checkpoint_path(spec)
+    path = Path(spec).expanduser()
+    if not path.is_file():
+        raise ConfigError(f"TrainConfig.init_from = {spec!r}: no such checkpoint file and no shipped predictor of that name "
+                          f"(shipped: {sorted(PRETRAINED)})")
+    return path
 
 
 def _restore(path: Path, config: TrainConfig, use_resnet_pl: bool, generator: OccupancyNet, discriminator: PatchDiscriminator,
