@@ -37,6 +37,19 @@ def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], None], mod
     return path
 
 
+def remove_stale_temp_files(folder: str | os.PathLike) -> list[Path]:
+    """Delete the temp files (``.<name>.*.tmp``) a killed writer left in ``folder``; returns them.
+
+    Call it only where no other writer is active in ``folder`` (e.g. when a run that owns an
+    output folder starts or resumes).
+    """
+    folder = Path(folder)
+    stale = sorted(folder.glob(".*.tmp")) if folder.is_dir() else []
+    for path in stale:
+        path.unlink(missing_ok=True)
+    return stale
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (see :func:`atomic_write`)."""
     return atomic_write(path, lambda stream: stream.write(data))

@@ -232,5 +232,5 @@ def test_eval_predictor_calibration_flag_and_calibrate_cli(kth_training_floor_da
         (test_like / shard.name).write_bytes(shard.read_bytes())
     (test_like / "manifest.json").write_text(json.dumps({**json.loads(manifest.read_text()), "split": "test"}))
     assert calibrate_main(["--checkpoints", "unet-s", "--data", str(test_like)]) == 2
-    assert "test split" in capsys.readouterr().err
+    assert "drawn from KTH test floors (split 'test'" in capsys.readouterr().err
     assert eval_main(["--checkpoints", "none", "--data", str(kth_training_floor_dataset), "--fit-data", str(kth_training_floor_dataset)]) == 2

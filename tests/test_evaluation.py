@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -214,7 +215,7 @@ def test_resume_after_a_kill_equals_an_uninterrupted_run(tmp_path):
     resumed = evaluate(policies, maps, "published", seeds, config)
     for name, mtime in done_before.items():
         assert (episodes / name).stat().st_mtime_ns == mtime, f"{name} was recomputed"
-    assert not list(episodes.glob("*.tmp")) or all(p.name.startswith(".") for p in episodes.glob("*.tmp"))
+    assert not list(episodes.glob(".*.tmp")), "a temp file of the killed run was left behind"
 
     # The uninterrupted reference run uses two worker processes: parallel runs give the same episodes.
     fresh = evaluate(policies, maps, "published", seeds, EvaluationConfig(max_steps=150, progress=False, workers=2, out_dir=str(tmp_path / "fresh")))
@@ -271,3 +272,49 @@ def test_cli_gives_mapex_the_shipped_lama_unless_told_otherwise(tmp_path):
     assert json.loads((tmp_path / "default" / "run.json").read_text())["policies"] == {"mapex": {"predictor": "lama-s", "uncertainty": "bernoulli"}}
     assert main([*common, "--mapex-predictor", "env", "--out", str(tmp_path / "env")]) == 0
     assert json.loads((tmp_path / "env" / "run.json").read_text())["policies"] == {"mapex": {"uncertainty": "mc_dropout"}}  # the env's SenseExpoNet-S
+
+
+# ---------------------------------------------------------------------- fingerprints and failures
+def test_a_retrained_checkpoint_invalidates_exactly_the_episodes_that_used_it(tmp_path):
+    from senseexpo_gym.predictors.checkpoint import save_checkpoint
+    from senseexpo_gym.predictors.training import build_generator
+
+    import torch
+
+    checkpoint = tmp_path / "lama.pt"
+    torch.manual_seed(0)
+    save_checkpoint(checkpoint, build_generator("lama-s", 256))
+    maps = procedural_maps(1, "house")
+    config = EvaluationConfig(max_steps=6, progress=False, out_dir=str(tmp_path / "run"), env_overrides={"predictor": "smoothing"})
+    policies = ["nearest_frontier", PolicySpec("mapex", {"predictor": str(checkpoint)})]
+    first = evaluate(policies, maps, "published", [0, 1], config)
+    assert (first.resume.new, first.resume.reused, first.resume.stale) == (4, 0, 0)
+    again = evaluate(policies, maps, "published", [0, 1], config)
+    assert (again.resume.new, again.resume.reused, again.resume.stale) == (0, 4, 0)
+
+    torch.manual_seed(1)  # retrained at the same path: other weights, same name
+    save_checkpoint(checkpoint, build_generator("lama-s", 256))
+    retrained = evaluate(policies, maps, "published", [0, 1], config)
+    assert (retrained.resume.reused, retrained.resume.stale) == (2, 2)
+    assert retrained.resume.recomputed == {"checkpoints": 2}
+    assert "2 episodes reused, 0 new, 2 recomputed (checkpoints changed: 2)" == retrained.resume.describe()
+
+    tuned = evaluate(["nearest_frontier"], maps, "published", [0, 1],
+                     dataclasses.replace(config, env_overrides={"predictor": "smoothing", "lidar": {"num_beams": 90}}))
+    assert tuned.resume.recomputed == {"env": 2}
+
+
+def test_failed_episodes_are_kept_as_failures_left_out_of_the_tables_and_retried_on_request(tmp_path):
+    config = EvaluationConfig(max_steps=8, progress=False, out_dir=str(tmp_path))
+    maps = procedural_maps(1, "house")
+    policies = [PolicySpec("raising", factory=make_raising_policy), "nearest_frontier"]
+    evaluate(policies, maps, "published", [0, 1], config)
+    kept = evaluate(policies, maps, "published", [0, 1], config)
+    assert kept.resume.reused == 4 and kept.resume.retried_errors == 0
+    rows = {(r["policy"], r["measure"], r["coverage"]): r for r in kept.ratio_table("nearest_frontier")}
+    failed = rows[("raising", "observed_coverage", 0.5)]
+    assert (failed["errors"], failed["episodes"], failed["reached"], failed["paired_episodes"]) == (2, 0, 0, 0)
+    assert math.isnan(failed["mean_T"]) and rows[("nearest_frontier", "observed_coverage", 0.5)]["errors"] == 0
+    retried = evaluate(policies, maps, "published", [0, 1], config, retry_errors=True)
+    assert retried.resume.retried_errors == 2 and retried.resume.reused == 2
+    assert all(e.termination == "error" for e in retried.episodes if e.key.policy == "raising")

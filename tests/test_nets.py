@@ -384,17 +384,20 @@ def test_torch_predictor_rejects_bad_windows_and_non_predictors():
         TorchPredictor(UNet(), batch_size=0)
 
 
-def test_onnx_export_matches_eager_or_says_what_to_install(tmp_path, monkeypatch):
+def test_onnx_export_matches_eager_and_says_what_to_install_when_absent(tmp_path, monkeypatch):
+    import onnx  # noqa: F401  (the test extras require onnx, onnxscript and onnxruntime: no silent skip)
+    import onnxruntime  # noqa: F401
+    import onnxscript  # noqa: F401
+
+    from senseexpo_gym.predictors.torch_predictor import OnnxRuntimePredictor
+
     model = _trained_state(SenseExpoNet())
     windows = np.random.default_rng(0).random((2, 3, 64, 64)).astype(np.float32)
-    if importlib.util.find_spec("onnx") and importlib.util.find_spec("onnxscript") and importlib.util.find_spec("onnxruntime"):
-        from senseexpo_gym.predictors.torch_predictor import OnnxRuntimePredictor
-
-        path = export_onnx(model, tmp_path / "senseexpo.onnx", window_cells=64)
-        runtime = OnnxRuntimePredictor(path, num_threads=1, allow_spinning=False)
-        np.testing.assert_allclose(runtime(windows), TorchPredictor(model)(windows), atol=1e-5)
-        with pytest.raises(PredictorError, match="exported for 64x64"):
-            runtime(np.zeros((1, 3, 32, 32), np.float32))
+    path = export_onnx(model, tmp_path / "senseexpo.onnx", window_cells=64)
+    runtime = OnnxRuntimePredictor(path, num_threads=1, allow_spinning=False)
+    np.testing.assert_allclose(runtime(windows), TorchPredictor(model)(windows), atol=1e-5)
+    with pytest.raises(PredictorError, match="exported for 64x64"):
+        runtime(np.zeros((1, 3, 32, 32), np.float32))
     real_find_spec = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "onnx" else real_find_spec(name, *a))
     with pytest.raises(ModuleNotFoundError, match="pip install onnx"):

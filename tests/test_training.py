@@ -207,3 +207,35 @@ def test_dataset_cli_writes_a_manifest(data_root, tmp_path):
     assert manifest["split"] == "houseexpo" and manifest["samples"] == 4 and manifest["seed"] == 5 and manifest["resolution_m"] == 0.1
     assert set(manifest["floors_used"]) <= {p.stem for p in list_collection("houseexpo", data_root)}
     assert dataset_main(["--split", "train", "--samples", "0", "--out", str(tmp_path / "none"), "--data-root", str(data_root)]) == 2
+
+
+@pytest.mark.filterwarnings("ignore:training without the ResNetPL")
+def test_training_refuses_datasets_drawn_from_kth_test_floors(data_root, tmp_path):
+    test_floor = list_collection("kth", data_root)[0]
+    drawn = tmp_path / "from-test"
+    generate_dataset([test_floor], drawn, samples=2, seed=0, split="test", window_cells=WINDOW_CELLS)
+    with pytest.raises(ConfigError, match=f"KTH test floors .*{test_floor.name}.*refusing it for training"):
+        train(TrainConfig(data_dir=str(drawn), out=str(tmp_path / "x.pt"), steps=1, progress=False))
+    manifest = json.loads((drawn / "manifest.json").read_text())
+    manifest["split"] = "custom"  # relabelled by hand: the floors still give it away
+    (drawn / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ConfigError, match=test_floor.name):
+        train(TrainConfig(data_dir=str(drawn), out=str(tmp_path / "x.pt"), steps=1, progress=False))
+    assert train_main(["--data", str(drawn), "--out", str(tmp_path / "x.pt"), "--steps", "1", "--no-progress"]) == 2
+    assert not (tmp_path / "x.pt").exists()
+
+
+def test_dataset_cli_names_the_floors_it_could_not_use(data_root, tmp_path, capsys):
+    bad = data_root / "kth" / "xml" / "A0043003" / "50045944.xml"  # <Scale RealDistance="-1">
+    good = kth_xml_training_floors(data_root)[0]
+    root = tmp_path / "root"
+    for floor in (bad, good):
+        (root / "kth" / "xml" / floor.parent.name).mkdir(parents=True, exist_ok=True)
+        (root / "kth" / "xml" / floor.parent.name / floor.name).symlink_to(floor)
+    (root / "kth" / "grids").symlink_to(data_root / "kth" / "grids")
+    out = tmp_path / "ds"
+    assert dataset_main(["--split", "train", "--samples", "40", "--window-cells", "64", "--seed", "0", "--out", str(out),
+                         "--data-root", str(root), "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "1 unusable floor(s) skipped" in printed and "50045944.xml" in printed and "RealDistance" in printed
+    assert list(read_manifest(out)["unusable_floors"]) == [str(root / "kth" / "xml" / "A0043003" / "50045944.xml")]

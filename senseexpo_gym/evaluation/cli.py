@@ -6,7 +6,10 @@ Examples::
     senseexpo-bench --maps kth mrpb --workers 2 --out runs/paper
     senseexpo-bench --maps procedural:house:5 --policies nearest_frontier senseexpo_frontier --seeds 0 1 2
 
-Re-running with the same ``--out`` resumes: finished episodes are loaded, not recomputed.
+Re-running with the same ``--out`` resumes: an episode whose fingerprint still matches (code,
+env and policy configs, checkpoint contents, start, seed) is loaded, not recomputed; the rest is
+recomputed and the CLI says how many and which part changed. Failed episodes are kept as failures
+(left out of every table) unless ``--retry-errors``; any failure makes the exit status 1.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from pathlib import Path
 from typing import Sequence
 
 from senseexpo_gym.errors import ConfigError, SenseExpoError
+from senseexpo_gym.evaluation.fingerprint import describe_code
 from senseexpo_gym.evaluation.plots import plot_all
 from senseexpo_gym.evaluation.runner import EvaluationConfig, PolicySpec, env_config_for, evaluate, procedural_maps
 from senseexpo_gym.policies import POLICY_NAMES
@@ -95,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", default="senseexpo-bench-results", help="output folder (episodes/, CSV and markdown tables, figures)")
     parser.add_argument("--reference", default=None, help="policy the time ratios are relative to (default nearest_frontier)")
     parser.add_argument("--quick", action="store_true", help="3 procedural houses + 2 procedural offices with the smoothing predictor, about a minute (the default without --maps)")
+    parser.add_argument("--retry-errors", action="store_true", help="rerun the episodes a previous run recorded as failed (default: keep them as failures)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return parser
 
@@ -114,7 +119,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                   out_dir=str(out), progress=not args.no_progress)
         mapex = mapex_overrides(args.mapex_predictor, quick, args.env_id, env_overrides) if "mapex" in args.policies else {}
         policies = [PolicySpec(name, mapex) if name == "mapex" and mapex else name for name in args.policies]
-        result = evaluate(policies, maps, args.starts if args.starts else "published", args.seeds, config)
+        result = evaluate(policies, maps, args.starts if args.starts else "published", args.seeds, config, retry_errors=args.retry_errors)
     except SenseExpoError as exc:
         print(f"senseexpo-bench: {exc}", file=sys.stderr)
         return 2
@@ -123,11 +128,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     figures = plot_all(result, out)
     errors = [e for e in result.episodes if e.termination == "error"]
     print(table.read_text())
-    print(f"{len(result.episodes)} episodes ({len(errors)} with errors) -> {summaries}, {traces}, {table}")
+    print(f"{describe_code()}: {result.resume.describe()}")
+    print(f"{len(result.episodes)} episodes ({len(errors)} failed) -> {summaries}, {traces}, {table}")
     for figure in figures:
         print(f"figure: {figure}")
     for e in errors:
-        print(f"error in {e.key.episode_id}: {e.error}", file=sys.stderr)
+        print(f"senseexpo-bench: episode {e.key.episode_id} failed: {e.error}", file=sys.stderr)
+    if errors:
+        print(f"senseexpo-bench: {len(errors)} of {len(result.episodes)} episodes failed (left out of every table; "
+              "rerun with --retry-errors to retry them)", file=sys.stderr)
     return 1 if errors else 0
 
 

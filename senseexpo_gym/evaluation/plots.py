@@ -29,7 +29,8 @@ PANELS = (
 
 def held_curves(result: EvaluationResult, dataset: str, policy: str, column: str) -> np.ndarray:
     """(episodes, T_max + 1) values of ``column`` per time step, each held at its last value after the episode ended."""
-    episodes = [e for e in result.episodes if e.key.dataset == dataset and e.key.policy == policy and e.trace["T"]]
+    episodes = [e for e in result.episodes
+                if e.key.dataset == dataset and e.key.policy == policy and e.trace["T"] and e.termination != "error"]
     if not episodes:
         return np.zeros((0, 0))
     horizon = max(max(e.max_steps, e.trace["T"][-1]) for e in episodes)

@@ -6,6 +6,7 @@ Schema (``SCHEMA_VERSION`` = 2), one file ``<out>/episodes/<episode_id>.json`` p
       "schema_version": 2,
       "key": {"policy": str, "map": str, "dataset": str, "start": int | null, "seed": int},
       "fingerprint": str,          # hash of everything that defines the episode (resume check)
+      "provenance": {"code": str, "env": str, "policy": str, "checkpoints": str},  # the fingerprint's part hashes
       "termination": str,          # one of TERMINATIONS
       "error": str | null,         # "ExceptionType: message" when termination == "error"
       "max_steps": int,
@@ -32,7 +33,6 @@ Terminations: ``exploration_complete`` (the env found no reachable frontier), ``
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import json
 import math
@@ -122,6 +122,7 @@ class EpisodeRecord:
     trace: dict[str, list]
     error: str | None = None
     summary: EpisodeSummary | None = None
+    provenance: dict[str, str] | None = None
 
     def __post_init__(self) -> None:
         if self.termination not in TERMINATIONS:
@@ -134,6 +135,7 @@ class EpisodeRecord:
             "schema_version": SCHEMA_VERSION,
             "key": asdict(self.key),
             "fingerprint": self.fingerprint,
+            "provenance": self.provenance,
             "termination": self.termination,
             "error": self.error,
             "max_steps": self.max_steps,
@@ -155,6 +157,7 @@ class EpisodeRecord:
                 trace={c: list(data["trace"][c]) for c in TRACE_COLUMNS},
                 error=data.get("error"),
                 summary=EpisodeSummary(**data["summary"]),
+                provenance=data.get("provenance"),
             )
         except (KeyError, TypeError) as exc:
             raise ConfigError(f"{where}: malformed episode record ({exc})") from exc
@@ -193,10 +196,29 @@ def summarise(trace: dict[str, list], max_steps: int, thresholds: Sequence[float
     )
 
 
-def fingerprint_of(spec: dict[str, Any]) -> str:
-    """A short stable hash of an episode specification; objects (e.g. a Predictor instance) count by their ``name``."""
-    text = json.dumps(spec, sort_keys=True, default=lambda o: getattr(o, "name", type(o).__name__))
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+@dataclass
+class ResumeReport:
+    """What :func:`~senseexpo_gym.evaluation.runner.evaluate` did with stored episodes.
+
+    ``reused``: loaded, fingerprint matching; ``new``: no stored file; ``stale``: stored with another
+    fingerprint and recomputed, ``recomputed`` counting each provenance part that differed
+    (``code``, ``env``, ``policy``, ``checkpoints``); ``retried_errors``: stored failures rerun.
+    """
+
+    reused: int = 0
+    new: int = 0
+    stale: int = 0
+    retried_errors: int = 0
+    recomputed: dict[str, int] = field(default_factory=dict)
+
+    def describe(self) -> str:
+        """One line for the CLI, e.g. ``12 episodes reused, 3 new, 4 recomputed (checkpoints changed: 4)``."""
+        text = f"{self.reused} episodes reused, {self.new} new, {self.stale} recomputed"
+        if self.recomputed:
+            text += " (" + ", ".join(f"{part} changed: {count}" for part, count in sorted(self.recomputed.items())) + ")"
+        if self.retried_errors:
+            text += f", {self.retried_errors} failed episodes retried"
+        return text
 
 
 # ---------------------------------------------------------------------- storage
@@ -230,6 +252,7 @@ class EvaluationResult:
     """Every episode of an evaluation, with tidy row views, CSV export and the time-to-coverage ratio table."""
 
     episodes: list[EpisodeRecord] = field(default_factory=list)
+    resume: ResumeReport | None = None
 
     @classmethod
     def load(cls, out_dir: str | os.PathLike) -> "EvaluationResult":
@@ -297,7 +320,8 @@ class EvaluationResult:
         is the mean over those episodes of T(policy) / T(reference) (episodes where the reference
         took 0 steps are left out of it), so one long episode cannot dominate; ``reduction_pct`` =
         100 * (1 - time_ratio), the paper's "x % less time". ``reference`` defaults to
-        ``nearest_frontier`` when present, else the first policy.
+        ``nearest_frontier`` when present, else the first policy. Failed episodes (termination
+        ``"error"``) are left out of every count and mean; ``errors`` counts them.
         """
         unknown = [m for m in measures if m not in COVERAGE_MEASURES]
         if unknown:
@@ -309,7 +333,10 @@ class EvaluationResult:
             reference = "nearest_frontier" if "nearest_frontier" in policies else policies[0]
         rows = []
         for dataset in self.datasets():
-            by_policy = {p: {(e.key.map, e.key.start, e.key.seed): e for e in self.episodes if e.key.dataset == dataset and e.key.policy == p} for p in policies}
+            by_policy = {p: {(e.key.map, e.key.start, e.key.seed): e for e in self.episodes
+                             if e.key.dataset == dataset and e.key.policy == p and e.termination != "error"} for p in policies}
+            errors = {p: sum(e.key.dataset == dataset and e.key.policy == p and e.termination == "error" for e in self.episodes)
+                      for p in policies}
             for measure in measures:
                 field_name = COVERAGE_MEASURES[measure][1]
 
@@ -329,7 +356,7 @@ class EvaluationResult:
                         per_episode = [a / b for a, b in paired if b > 0]
                         rows.append({
                             "dataset": dataset, "measure": measure, "coverage": threshold, "policy": policy, "reference": reference,
-                            "reached": len(reached), "episodes": len(mine),
+                            "reached": len(reached), "episodes": len(mine), "errors": errors[policy],
                             "mean_T": (sum(reached) / len(reached)) if reached else math.nan,
                             "paired_episodes": len(paired), "time_ratio": ratio,
                             "mean_paired_ratio": sum(per_episode) / len(per_episode) if per_episode else math.nan,
@@ -364,8 +391,10 @@ class EvaluationResult:
             "*T ratio*: mean T / the reference's mean T over the paired episodes (both reached the level);",
             "*mean paired ratio*: the mean of the per-episode ratios over the same episodes.",
             "",
-            "| dataset | coverage measure | coverage | policy | reached | mean T | T ratio vs reference | mean paired ratio | time reduction |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "*reached*: of the episodes that did not fail; failed episodes (*errors*) are left out of every figure.",
+            "",
+            "| dataset | coverage measure | coverage | policy | reached | errors | mean T | T ratio vs reference | mean paired ratio | time reduction |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for r in rows:
             ratio = "n/a" if math.isnan(r["time_ratio"]) else f"{r['time_ratio']:.3f} (vs {r['reference']}, {r['paired_episodes']} paired)"
@@ -373,7 +402,7 @@ class EvaluationResult:
             reduction = "n/a" if math.isnan(r["reduction_pct"]) else f"{r['reduction_pct']:.1f} %"
             mean_t = "n/a" if math.isnan(r["mean_T"]) else f"{r['mean_T']:.1f}"
             lines.append(f"| {r['dataset']} | {labels[r['measure']]} | {int(round(r['coverage'] * 100))} % | {r['policy']} | "
-                         f"{r['reached']}/{r['episodes']} | {mean_t} | {ratio} | {paired_mean} | {reduction} |")
+                         f"{r['reached']}/{r['episodes']} | {r['errors']} | {mean_t} | {ratio} | {paired_mean} | {reduction} |")
         lines += ["", "Episode terminations (counts per policy).", "",
                   "| dataset | policy | episodes | " + " | ".join(TERMINATIONS) + " |", "|---|---|---|" + "---|" * len(TERMINATIONS)]
         for r in self.termination_table():

@@ -27,9 +27,11 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence
 import gymnasium as gym
 import numpy as np
 
+from senseexpo_gym.atomic import remove_stale_temp_files
 from senseexpo_gym.errors import ConfigError
+from senseexpo_gym.evaluation.fingerprint import changed_parts, episode_fingerprint, policy_identity, provenance
 from senseexpo_gym.evaluation.results import (
-    TRACE_COLUMNS, EpisodeKey, EpisodeRecord, EvaluationResult, episode_path, fingerprint_of, load_episode, save_episode,
+    EPISODES_FOLDER, TRACE_COLUMNS, EpisodeKey, EpisodeRecord, EvaluationResult, ResumeReport, episode_path, load_episode, save_episode,
 )
 from senseexpo_gym.policies import POLICY_NAMES, ExplorationPolicy, make_policy
 from senseexpo_gym.predictors.registry import make_predictor
@@ -100,6 +102,7 @@ class EpisodeJob:
     max_steps: int
     fingerprint: str
     out_dir: str | None
+    provenance: dict[str, str] = field(default_factory=dict)
 
 
 # ---------------------------------------------------------------------- map specs
@@ -167,8 +170,15 @@ def evaluate(
     starts: Sequence[int | None] | str = "published",
     seeds: Sequence[int] = (0,),
     config: EvaluationConfig | None = None,
+    retry_errors: bool = False,
 ) -> EvaluationResult:
-    """Run every (policy, map, start, seed) episode not already finished under ``config.out_dir``; see the module docstring."""
+    """Run every (policy, map, start, seed) episode not already finished under ``config.out_dir``; see the module docstring.
+
+    A stored episode is reused only when its fingerprint (:mod:`senseexpo_gym.evaluation.fingerprint`:
+    code, full env and policy configs, checkpoint contents, start, seed) matches; a stored failure
+    is reused as a failure unless ``retry_errors``. ``result.resume`` says what was reused and why
+    the rest was recomputed.
+    """
     import senseexpo_gym  # noqa: F401  (registers the env ids)
 
     config = config or EvaluationConfig()
@@ -181,17 +191,30 @@ def evaluate(
         raise ConfigError("evaluate needs at least one policy, one map and one seed")
     jobs = _jobs(policy_specs, map_specs, starts, [int(s) for s in seeds], config)
 
+    if config.out_dir:  # a killed run may have left half-written temp files (never a half-written episode)
+        remove_stale_temp_files(Path(config.out_dir) / EPISODES_FOLDER)
     finished: dict[str, EpisodeRecord] = {}
     todo = []
+    report = ResumeReport()
     for job in jobs:
         record = load_episode(episode_path(Path(config.out_dir), job.key)) if config.out_dir else None
-        if record is not None and record.fingerprint == job.fingerprint:
-            finished[job.key.episode_id] = record
-        else:
+        if record is None:
+            report.new += 1
             todo.append(job)
+        elif record.fingerprint != job.fingerprint:
+            for part in changed_parts(record.provenance, job.provenance):
+                report.recomputed[part] = report.recomputed.get(part, 0) + 1
+            report.stale += 1
+            todo.append(job)
+        elif record.termination == "error" and retry_errors:
+            report.retried_errors += 1
+            todo.append(job)
+        else:
+            report.reused += 1
+            finished[job.key.episode_id] = record
     for record in _run_jobs(todo, config, already_done=len(finished)):
         finished[record.key.episode_id] = record
-    result = EvaluationResult([finished[j.key.episode_id] for j in jobs])
+    result = EvaluationResult([finished[j.key.episode_id] for j in jobs], resume=report)
     if config.out_dir:
         _write_manifest(Path(config.out_dir), config, jobs)
     return result
@@ -201,6 +224,7 @@ def _jobs(policies: list[PolicySpec], maps: list[MapSpec], starts: Sequence[int 
     jobs = []
     for map_spec in maps:
         env_kwargs = {**config.env_overrides, **map_spec.env_overrides, "max_steps": config.max_steps}
+        env_config = env_config_for(config.env_id, env_kwargs)
         if isinstance(starts, str):
             if starts != "published":
                 raise ConfigError(f"starts must be 'published' or a list of start indices / None, got {starts!r}")
@@ -209,12 +233,14 @@ def _jobs(policies: list[PolicySpec], maps: list[MapSpec], starts: Sequence[int 
         else:
             map_starts = list(starts)
         for policy in policies:
+            factory = getattr(policy.factory, "__qualname__", None) if policy.factory is not None else None
+            identity = policy_identity(policy.name, policy.overrides, factory)
+            parts = provenance(env_config, identity, [env_config.predictor, policy.overrides.get("predictor")])
             for start in map_starts:
                 for seed in seeds:
                     key = EpisodeKey(policy.name, map_spec.name, map_spec.dataset, start, seed)
-                    spec = {"env_id": config.env_id, "env_kwargs": env_kwargs, "policy": policy.name, "overrides": policy.overrides,
-                            "factory": getattr(policy.factory, "__qualname__", None), "start": start, "seed": seed}
-                    jobs.append(EpisodeJob(key, config.env_id, env_kwargs, policy, config.max_steps, fingerprint_of(spec), config.out_dir))
+                    jobs.append(EpisodeJob(key, config.env_id, env_kwargs, policy, config.max_steps,
+                                           episode_fingerprint(parts, start, seed), config.out_dir, parts))
     return jobs
 
 
@@ -289,7 +315,7 @@ def run_episode(job: EpisodeJob) -> EpisodeRecord:
                 break
     except Exception as exc:  # noqa: BLE001 - any failure ends this episode only, and is recorded
         termination, error = "error", f"{type(exc).__name__}: {exc}"
-    record = EpisodeRecord(job.key, job.fingerprint, termination, job.max_steps, trace, error)
+    record = EpisodeRecord(job.key, job.fingerprint, termination, job.max_steps, trace, error, provenance=dict(job.provenance))
     if job.out_dir:
         save_episode(Path(job.out_dir), record)
     return record

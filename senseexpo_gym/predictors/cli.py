@@ -81,6 +81,7 @@ def dataset_main(argv: Sequence[str] | None = None) -> int:
                                                progress=not args.no_progress)
             print(f"{manifest['samples']} whole-map samples from {len(maps)} maps in {manifest['generation_s']} s "
                   f"({manifest['skipped_fully_observed']} fully observed episodes skipped) -> {out}")
+            _print_unusable(manifest.get("unusable_maps", {}))
             return 0
         manifest = generate_dataset(
             maps, out, args.samples, args.seed, split=args.split,
@@ -91,7 +92,16 @@ def dataset_main(argv: Sequence[str] | None = None) -> int:
         return _fail(str(exc))
     print(f"{manifest['samples']} samples from {len(manifest['floors_used'])} floors in {manifest['generation_s']} s "
           f"({manifest['samples_per_s']} samples/s) -> {out}")
+    _print_unusable(manifest.get("unusable_floors", {}))
     return 0
+
+
+def _print_unusable(unusable: dict[str, str]) -> None:
+    """One line per map the generator skipped, with the reason (also in the manifest)."""
+    if unusable:
+        print(f"{len(unusable)} unusable floor(s) skipped (listed in manifest.json):")
+        for path, why in unusable.items():
+            print(f"  {path}: {why}")
 
 
 # --------------------------------------------------------------------------- senseexpo-train
@@ -355,15 +365,13 @@ def calibrate_main(argv: Sequence[str] | None = None) -> int:
     import torch
 
     from senseexpo_gym.predictors.calibration import fit_predictor_temperature
-    from senseexpo_gym.predictors.dataset import read_manifest
+    from senseexpo_gym.predictors.dataset import refuse_test_floors
     from senseexpo_gym.predictors.registry import make_predictor
 
     torch.set_num_threads(args.num_threads)
     fitted: dict[str, Any] = {}
     try:
-        manifest = read_manifest(args.data)
-        if manifest.get("split") == "test":
-            return _fail(f"{args.data} is a test split; fit temperatures on a validation set of training floors")
+        manifest = refuse_test_floors(args.data, "fitting temperatures")
         for spec in args.checkpoints:
             fit = fit_predictor_temperature(make_predictor(spec), args.data, args.limit)
             fitted[spec] = fit.to_dict()

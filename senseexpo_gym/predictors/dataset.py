@@ -36,7 +36,7 @@ import numpy as np
 from senseexpo_gym.atomic import atomic_write, atomic_write_bytes
 from senseexpo_gym.core.frontiers import frontier_regions
 from senseexpo_gym.core.grid import OccupancyGrid
-from senseexpo_gym.errors import ConfigError, MapFormatError, MapNotFoundError
+from senseexpo_gym.errors import ConfigError, MapFormatError, MapNotFoundError, SenseExpoError
 from senseexpo_gym.predictors.oracle import ground_truth_window
 
 DATASET_FORMAT = "senseexpo_gym.predictor_dataset"
@@ -107,6 +107,41 @@ def split_maps(split: str, root: str | os.PathLike | None = None) -> list[Path]:
     if split == "houseexpo":
         return list_collection("houseexpo", root)
     raise ConfigError(f"unknown dataset split {split!r}; known: {', '.join(SPLITS)}")
+
+
+#: The 11 KTH test floors (MapEx's test set, ``kth/grids/``), for the training guard when the data is elsewhere.
+KTH_TEST_FLOORS = frozenset({
+    "50010535_PLAN1", "50010535_PLAN2", "50010536_PLAN3", "50015847", "50037764_PLAN1", "50052748",
+    "50052750", "50052751", "50052752", "50052753", "50052754",
+})
+
+
+def kth_test_floor_names(root: str | os.PathLike | None = None) -> set[str]:
+    """The KTH test floor names: the folders under ``kth/grids/`` where the data is, and always :data:`KTH_TEST_FLOORS`."""
+    from senseexpo_gym.loaders import list_collection
+
+    try:
+        found = {p.name for p in list_collection("kth", root)}
+    except (SenseExpoError, OSError):  # no data here: the fixed list still guards
+        found = set()
+    return found | set(KTH_TEST_FLOORS)
+
+
+def refuse_test_floors(data_dir: str | os.PathLike, purpose: str = "training", root: str | os.PathLike | None = None) -> dict[str, Any]:
+    """The manifest of ``data_dir``, or a :class:`ConfigError` naming the floors when it was drawn from KTH test floors.
+
+    A dataset is refused when its manifest's split is ``test`` or when any floor it drew
+    samples from is a KTH test floor: a predictor trained or selected on them would make
+    every test-floor figure optimistic.
+    """
+    manifest = read_manifest(data_dir)
+    used = set(manifest.get("floors_used") or manifest.get("floors") or [])
+    leaked = sorted(used & kth_test_floor_names(root))
+    if manifest.get("split") == "test" or leaked:
+        named = ", ".join(leaked) if leaked else ", ".join(sorted(used)[:11])
+        raise ConfigError(f"dataset {data_dir} is drawn from KTH test floors (split {manifest.get('split')!r}; floors: {named}); "
+                          f"refusing it for {purpose}: generate one with 'senseexpo-dataset --split train'")
+    return manifest
 
 
 def floor_subset(maps: Sequence[Path], subset: str) -> list[Path]:

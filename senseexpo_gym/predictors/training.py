@@ -56,7 +56,7 @@ from senseexpo_gym.atomic import atomic_write
 from senseexpo_gym.errors import ConfigError, MapNotFoundError, PredictorError
 from senseexpo_gym.predictors.base import UNCERTAIN_CHANNEL
 from senseexpo_gym.predictors.checkpoint import load_weights_into, save_checkpoint
-from senseexpo_gym.predictors.dataset import WindowDataset, load_split_arrays
+from senseexpo_gym.predictors.dataset import WindowDataset, load_split_arrays, refuse_test_floors
 from senseexpo_gym.predictors.metrics import psnr, ssim
 from senseexpo_gym.predictors.nets import (
     DiscriminatorConfig,
@@ -289,6 +289,9 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
     """Run (or resume) one training run; returns when ``steps`` or ``time_budget_s`` is reached."""
     torch.set_num_threads(config.num_threads)
     device = _resolve_device(config.device)
+    refuse_test_floors(config.data_dir, "training")
+    if config.val_dir is not None:
+        refuse_test_floors(config.val_dir, "validation (checkpoint selection)")
     dataset = WindowDataset(config.data_dir)
     if len(dataset) == 0:
         raise ConfigError(f"dataset {config.data_dir} holds no samples")

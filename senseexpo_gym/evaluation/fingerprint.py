@@ -1,0 +1,152 @@
+"""What an episode's result depends on, hashed so that resume reuses exactly the episodes it may.
+
+An episode's *provenance* has four parts, each hashed on its own so a resumed run can say which
+one changed:
+
+* ``code``: the package version, and when the package runs from a git checkout the commit and a
+  hash of the uncommitted changes to the package's files (``git diff HEAD``);
+* ``env``: the full :class:`~senseexpo_gym.envs.config.ExplorationConfig` the env id and overrides
+  build (preset defaults included, so a changed default counts);
+* ``policy``: the policy name, its full config (defaults included) or, for a factory-built
+  policy, its overrides and the factory's qualified name;
+* ``checkpoints``: the SHA-256 of the *content* of every checkpoint file the env's predictor and
+  the policy's predictors load (shipped ones included), so a checkpoint retrained at the same
+  path invalidates exactly the episodes that used it.
+
+The fingerprint is the hash of the four part hashes plus the start and seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import json
+import subprocess
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+from senseexpo_gym.errors import ConfigError
+
+#: Provenance parts, in the order :func:`changed_parts` names them.
+PARTS = ("code", "env", "policy", "checkpoints")
+
+
+def short_hash(value: Any) -> str:
+    """A 16-hex-digit SHA-256 of ``value``'s canonical JSON (objects count by their ``name`` or type)."""
+    text = json.dumps(value, sort_keys=True, default=lambda o: getattr(o, "name", type(o).__name__))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@functools.lru_cache(maxsize=1)
+def code_identity() -> dict[str, Any]:
+    """Package version, and the git commit plus a hash of uncommitted package changes when run from a checkout."""
+    from senseexpo_gym import __version__
+
+    package_dir = Path(__file__).resolve().parents[1]
+    identity: dict[str, Any] = {"package_version": __version__, "git_commit": None, "git_diff": None}
+    try:
+        commit = subprocess.run(["git", "-C", str(package_dir), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+        if commit.returncode == 0:
+            diff = subprocess.run(["git", "-C", str(package_dir), "diff", "HEAD", "--", str(package_dir)],
+                                  capture_output=True, timeout=30)
+            identity["git_commit"] = commit.stdout.strip()
+            identity["git_diff"] = hashlib.sha256(diff.stdout).hexdigest()[:16] if diff.stdout else None
+    except (OSError, subprocess.SubprocessError):  # no git on this machine: the version alone identifies the code
+        pass
+    return identity
+
+
+def checkpoint_files(spec: Any) -> list[Path]:
+    """The checkpoint files a predictor spec loads: a path, a shipped name (or its ``-calibrated`` form), or a list of them.
+
+    Non-file predictors (``none``, ``smoothing``, ``oracle``, instances, entry points) load none:
+    the code identity covers them.
+    """
+    from senseexpo_gym.predictors.calibration import CALIBRATED_SUFFIX
+    from senseexpo_gym.predictors.pretrained import PRETRAINED, pretrained_checkpoint_path
+    from senseexpo_gym.predictors.registry import CHECKPOINT_SUFFIXES
+
+    if isinstance(spec, (list, tuple)):
+        return [path for member in spec for path in checkpoint_files(member)]
+    if isinstance(spec, Path) or (isinstance(spec, str) and spec.endswith(CHECKPOINT_SUFFIXES)):
+        return [Path(spec).expanduser()]
+    if isinstance(spec, str):
+        base = spec[: -len(CALIBRATED_SUFFIX)] if spec.endswith(CALIBRATED_SUFFIX) else spec
+        if base in PRETRAINED:
+            return [pretrained_checkpoint_path(base)]
+    return []
+
+
+def file_sha256(path: Path) -> str:
+    """SHA-256 of a file's content (cached per path, size and modification time); a clear error when it is missing."""
+    try:
+        stat = Path(path).stat()
+    except OSError as exc:
+        raise ConfigError(f"checkpoint {path} cannot be read ({exc.strerror or exc}); pass an existing checkpoint file") from exc
+    return _file_sha256(str(Path(path).resolve()), stat.st_size, stat.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=256)
+def _file_sha256(path: str, size: int, mtime_ns: int) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as stream:
+        for block in iter(lambda: stream.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def checkpoint_hashes(specs: Iterable[Any]) -> dict[str, str]:
+    """``{file path: content SHA-256}`` of every checkpoint the given predictor specs load."""
+    return {str(path): file_sha256(path) for spec in specs for path in checkpoint_files(spec)}
+
+
+def policy_identity(name: str, overrides: Mapping[str, Any], factory_name: str | None) -> dict[str, Any]:
+    """The policy's name and full config (defaults included); a factory-built policy by its overrides and factory."""
+    from senseexpo_gym.policies import _FACTORIES
+
+    settings = {k: v for k, v in overrides.items() if k != "predictor"}
+    if factory_name is None and name in _FACTORIES:
+        config_type = _FACTORIES[name][0]
+        try:
+            settings = dataclasses.asdict(config_type(**settings))
+        except TypeError as exc:
+            raise ConfigError(f"bad config for policy {name!r}: {exc}") from exc
+    return {"name": name, "config": settings, "factory": factory_name, "predictor": overrides.get("predictor")}
+
+
+def provenance(env_config: Any, policy: dict[str, Any], predictor_specs: Iterable[Any]) -> dict[str, str]:
+    """The four part hashes of :data:`PARTS` for one (env config, policy identity, predictors) combination."""
+    env_data = env_config.to_dict() if hasattr(env_config, "to_dict") else dict(env_config)
+    return {
+        "code": short_hash(code_identity()),
+        "env": short_hash(env_data),
+        "policy": short_hash(policy),
+        "checkpoints": short_hash(checkpoint_hashes(predictor_specs)),
+    }
+
+
+def episode_fingerprint(parts: Mapping[str, str], start: int | None, seed: int) -> str:
+    """The fingerprint of an episode: its provenance part hashes, start and seed."""
+    return short_hash({"parts": dict(parts), "start": start, "seed": seed})
+
+
+def changed_parts(stored: Mapping[str, str] | None, current: Mapping[str, str]) -> list[str]:
+    """Which provenance parts differ between a stored episode and the current job (all of them for an old file without any)."""
+    if not stored:
+        return ["an older file without provenance"]
+    return [part for part in PARTS if stored.get(part) != current.get(part)]
+
+
+def describe_code() -> str:
+    """One line naming the code identity (for the CLI's resume report)."""
+    identity = code_identity()
+    commit = identity["git_commit"][:10] if identity["git_commit"] else "no git"
+    dirty = f" + uncommitted changes {identity['git_diff']}" if identity["git_diff"] else ""
+    return f"senseexpo_gym {identity['package_version']} ({commit}{dirty})"
+
+
+__all__ = [
+    "PARTS", "short_hash", "code_identity", "checkpoint_files", "file_sha256", "checkpoint_hashes", "policy_identity",
+    "provenance", "episode_fingerprint", "changed_parts", "describe_code",
+]
