@@ -49,14 +49,28 @@ def senseexpo_variant(overrides: dict[str, Any], env: Any) -> ExplorationPolicy:
     return make_policy("senseexpo_frontier", **overrides)
 
 
-def policy_specs(predictor: str) -> list[PolicySpec | str]:
-    """The policies run with the env predictor ``predictor`` (names say which predictor when it is not the default)."""
+def mapex_ensemble(checkpoints: tuple[str, ...], env: Any) -> ExplorationPolicy:
+    """MapEx-style with an ensemble of LaMa-S checkpoints (mean and variance across members; top level for workers)."""
+    from senseexpo_gym.predictors.registry import make_predictor
+
+    return make_policy("mapex", predictor=[make_predictor(c) for c in checkpoints], uncertainty="ensemble",
+                       window_cells=env.unwrapped.config.window_cells)
+
+
+def policy_specs(predictor: str, ensemble: list[str] | None = None) -> list[PolicySpec | str]:
+    """The policies run with the env predictor ``predictor`` (names say which predictor when it is not the default).
+
+    With ``ensemble`` (LaMa-S checkpoints trained on disjoint floor subsets) the senseexpo-s run also
+    has ``mapex_ensemble``: MapEx-style scoring with the members' mean and variance.
+    """
     suffix = "" if predictor == "senseexpo-s" else f"@{predictor}"
     variants = [PolicySpec(f"senseexpo_frontier{suffix}", {}, functools.partial(senseexpo_variant, {})),
                 PolicySpec(f"senseexpo_algorithm1{suffix}", {"variant": "algorithm1"},
                            functools.partial(senseexpo_variant, {"variant": "algorithm1"}))]
     if predictor == "senseexpo-s":
-        return ["nearest_frontier", *variants, PolicySpec("mapex", {"predictor": MAPEX_PREDICTOR})]
+        extra = [PolicySpec("mapex_ensemble", {"predictor": list(ensemble), "uncertainty": "ensemble"},
+                            functools.partial(mapex_ensemble, tuple(ensemble)))] if ensemble else []
+        return ["nearest_frontier", *variants, PolicySpec("mapex", {"predictor": MAPEX_PREDICTOR}), *extra]
     return variants
 
 
@@ -121,6 +135,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--policies", nargs="+", help="run (or report) only these policy names (as in the tables)")
     parser.add_argument("--report-only", action="store_true", help="run nothing: tables and figures of the finished episodes")
     parser.add_argument("--published-seeds", type=int, nargs="+", default=[0], help="seeds run from each published start")
+    parser.add_argument("--mapex-ensemble", nargs="+", metavar="CHECKPOINT",
+                        help="LaMa-S checkpoints (e.g. the three floor-subset members): adds the mapex_ensemble policy")
     args = parser.parse_args(argv)
 
     episodes = []
@@ -139,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
             config = EvaluationConfig(env_id=env_id, env_overrides={"predictor": predictor}, max_steps=args.max_steps,
                                       workers=args.workers, out_dir=str(out))
             print(f"== {label}, env predictor {predictor}: {len(maps)} maps, seeds {seeds}", flush=True)
-            policies = [p for p in policy_specs(predictor) if not args.policies or getattr(p, "name", p) in args.policies]
+            policies = [p for p in policy_specs(predictor, args.mapex_ensemble) if not args.policies or getattr(p, "name", p) in args.policies]
             if policies:
                 episodes += evaluate(policies, maps, starts, seeds, config).episodes
     result = EvaluationResult(episodes)

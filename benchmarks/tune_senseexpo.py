@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from senseexpo_gym.atomic import atomic_write_bytes
+from senseexpo_gym.evaluation.results import EvaluationResult
 from senseexpo_gym.evaluation.runner import EvaluationConfig, MapSpec, PolicySpec, evaluate, procedural_maps
 from senseexpo_gym.loaders import kth_xml_training_floors
 from senseexpo_gym.policies import ExplorationPolicy, make_policy
@@ -35,7 +36,7 @@ from senseexpo_gym.policies import ExplorationPolicy, make_policy
 #: default never makes a stored episode look like the same configuration.
 BASE: dict[str, Any] = {"utility": "ratio", "min_cost_m": 1.0, "gain_radius_m": 8.0, "unpredicted_free_weight": 0.5,
                         "switch_margin": 0.2, "dbscan_eps_m": 0.3, "dbscan_min_samples": 3, "reselect_on_prediction": True,
-                        "reselect_tabu_steps": 100, "reselect_tabu_radius_m": 2.0, "reselect_tabu_after": 2, "pocket_radius_m": 0.0}
+                        "reselect_tabu_steps": 100, "reselect_tabu_radius_m": 2.0, "reselect_tabu_after": 2}
 #: The paper's utility form ``gain - w * cost`` at these weights (m² per metre), the rest as BASE.
 DIFFERENCE_WEIGHTS = [1.0, 2.0, 4.0]
 #: One-at-a-time variations around BASE: parameter -> values tried.
@@ -48,7 +49,6 @@ SWEEP: dict[str, list[Any]] = {
     "reselect_on_prediction": [False],
     "reselect_tabu_steps": [0, 20, 50],
     "reselect_tabu_after": [1],
-    "pocket_radius_m": [3.0, 6.0],
 }
 LEVELS = (0.8, 0.9)
 
@@ -142,6 +142,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--env-sweep", action="store_true", help="also sweep the env's predict_every_steps and window_cells (ENV_SWEEP)")
     parser.add_argument("--predictors", nargs="*", default=[],
                         help="also run the base planner and Algorithm 1 with each of these predictors (which predictor plans fastest)")
+    parser.add_argument("--reuse-reference", action="store_true",
+                        help="take the base episodes (nearest frontier and the planner configurations) stored in --out as they are, "
+                             "without checking their fingerprints, and run only the --env-sweep / --predictors groups")
     parser.add_argument("--out", default="runs/tune-senseexpo")
     args = parser.parse_args(argv)
 
@@ -156,7 +159,12 @@ def main(argv: list[str] | None = None) -> int:
         return evaluate(policies, maps, starts=[None], seeds=args.seeds, config=config)
 
     base_env = {"predictor": args.predictor}
-    reference = run(base_env, configs, "", with_reference=True)
+    if args.reuse_reference:  # e.g. after a code change that does not touch nearest frontier or these configurations
+        stored = EvaluationResult.load(args.out)
+        wanted = {"nearest_frontier", *(f"sx[{name}]" for name in configs)}
+        reference = EvaluationResult([e for e in stored.episodes if e.key.policy in wanted])
+    else:
+        reference = run(base_env, configs, "", with_reference=True)
     sections = [(f"Planner parameters (env predictor {args.predictor})", paired_rows(reference, reference, list(configs)))]
     if args.env_sweep:
         rows = []

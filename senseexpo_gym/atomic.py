@@ -37,14 +37,16 @@ def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], None], mod
     return path
 
 
-def remove_stale_temp_files(folder: str | os.PathLike) -> list[Path]:
+def remove_stale_temp_files(folder: str | os.PathLike, targets: list[str] | None = None) -> list[Path]:
     """Delete the temp files (``.<name>.*.tmp``) a killed writer left in ``folder``; returns them.
 
-    Call it only where no other writer is active in ``folder`` (e.g. when a run that owns an
-    output folder starts or resumes).
+    ``targets`` limits it to the temp files of those file names (for a folder other runs may be
+    writing into); without it every temp file goes, so call it so only where no other writer is
+    active (e.g. when a run that owns an output folder starts or resumes).
     """
     folder = Path(folder)
-    stale = sorted(folder.glob(".*.tmp")) if folder.is_dir() else []
+    patterns = [".*.tmp"] if targets is None else [f".{name}.*.tmp" for name in targets]
+    stale = sorted({p for pattern in patterns for p in folder.glob(pattern)}) if folder.is_dir() else []
     for path in stale:
         path.unlink(missing_ok=True)
     return stale

@@ -118,20 +118,6 @@ def test_weight_trades_gain_for_path_cost():
     np.testing.assert_allclose(clusters.utilities, clusters.gains_m2 / np.maximum(clusters.costs_m, 1.0) - 1e-9 * clusters.costs_m)
 
 
-def test_a_closed_pocket_within_reach_goes_first():
-    # right room: 0.5 m deep, closed (gain 0.475 m², 0.3 m away); left: open beyond the 1.5 m gain radius (1.43 m², 2.6 m away)
-    observed, predicted = corridor_scene(p_left=0.05, p_right=0.05, right_depth=5)
-    view = make_view(observed, predicted, robot_rc=(15, 46))
-    chosen = {}
-    for pocket_m in (0.0, 0.1, 3.0):
-        policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(gain_radius_m=1.5, pocket_radius_m=pocket_m))
-        policy.act(None, info_for(view))
-        chosen[pocket_m] = policy.goal.cell_rc[1]
-    assert chosen == {0.0: 20, 0.1: 20, 3.0: 49}  # the ratio prefers the far room; only a pocket in reach goes first
-    _, closed = policy.gains_m2(view, [np.array([[15, 20]]), np.array([[15, 49]])])
-    assert closed.tolist() == [False, True]
-
-
 def test_reselects_when_the_prediction_updates_with_hysteresis():
     observed, predicted = corridor_scene(p_left=0.05, p_right=0.05, right_depth=20)
     view = make_view(observed, predicted, robot_rc=(15, 35), prediction_count=1)
@@ -176,8 +162,6 @@ def test_config_errors_name_the_field():
         SenseExpoFrontierConfig(gain_radius_m=0)
     with pytest.raises(ConfigError, match="unpredicted_free_weight"):
         SenseExpoFrontierConfig(unpredicted_free_weight=1.5)
-    with pytest.raises(ConfigError, match="pocket_radius_m"):
-        SenseExpoFrontierConfig(pocket_radius_m=-1.0)
 
 
 # ---------------------------------------------------------------------- the oracle predictor

@@ -46,32 +46,20 @@ prediction; score = gain / path cost (``distance="straight_line"`` selectable).
 
 **Ensemble.** MapEx's ensemble is 3 LaMa models trained on different subsets of the training
 floors. ``senseexpo-bench --mapex-predictor a.pt b.pt c.pt`` (or ``a.pt,b.pt,c.pt``) gives the
-planner that ensemble (run.json records the members and ``uncertainty: ensemble``). To train
-three LaMa-S members on disjoint thirds of the KTH XML training floors (the test floors under
-``kth/grids`` are excluded by ``senseexpo-dataset --split train`` itself)::
+planner that ensemble (run.json records the members and ``uncertainty: ensemble``). The three
+members used in ``docs/results/real_floors`` were trained on disjoint thirds of the KTH XML
+training floor files (``--floor-subset K/3``: every third floor by name; the test floors under
+``kth/grids`` are excluded by ``--split train`` itself; one floor name filed under two buildings
+falls in two subsets), with the shipped LaMa-S recipe (model card) and seeds 0-2::
 
-    python - <<'PY'
-    from pathlib import Path
-    from senseexpo_gym.loaders import kth_xml_training_floors
-    from senseexpo_gym.loaders.collections import data_root
-    floors = kth_xml_training_floors()  # the test floors are already left out
-    stems = sorted({p.stem for p in floors})  # one floor name can be filed under two buildings: split by name
-    for k in range(3):
-        root = Path(f"mapex-subset-{k}/kth")
-        root.mkdir(parents=True, exist_ok=True)
-        (root / "grids").symlink_to(data_root(None) / "kth" / "grids")  # so the test-floor rule still applies
-        for floor in (p for p in floors if stems.index(p.stem) % 3 == k):  # disjoint thirds of the floor names
-            (root / "xml" / floor.parent.name).mkdir(parents=True, exist_ok=True)
-            (root / "xml" / floor.parent.name / floor.name).symlink_to(floor.resolve())
-    PY
     for k in 0 1 2; do
-      senseexpo-dataset --split train --samples 20000 --seed $k --data-root mapex-subset-$k --out datasets/lama-subset-$k
-      senseexpo-train --arch lama-s --data datasets/lama-subset-$k --seed $k --out weights/lama_s_subset_$k.pt
+      D=~/.cache/senseexpo_gym/datasets
+      senseexpo-dataset --split train --samples 6000 --seed $((10 + k)) --floor-subset $k/3 --out $D/kth-train-subset-$k
+      senseexpo-train --arch lama-s --data $D/kth-train-subset-$k --val-data $D/kth-val --out lama_s_subset_$k.pt --steps 1100 --batch-size 4 --bce-weight 0 --val-every 100 --val-samples 48 --checkpoint-every 50 --seed $k
     done
-    senseexpo-bench --maps kth --policies mapex --mapex-predictor weights/lama_s_subset_{0,1,2}.pt
+    senseexpo-bench --maps kth --policies mapex --mapex-predictor lama_s_subset_{0,1,2}.pt
 
-(``senseexpo-dataset`` has no floor-subset flag; its ``--data-root`` pointed at a folder of
-symlinks does the same.) Without an ensemble the fallback above is used and recorded.
+Without an ensemble the fallback above is used and recorded.
 
 **Remaining differences from castacks/MapEx** (variant ``"mapex"``):
 

@@ -74,8 +74,6 @@ from senseexpo_gym.policies.path_costs import path_costs_to_m
 FREE_REGIONS = ("observed", "predicted")
 VARIANTS = ("prediction_gain", "algorithm1")
 UTILITIES = ("difference", "ratio")
-#: Utility given to a closed pocket within ``pocket_radius_m`` (minus its path cost): above any gain utility.
-POCKET_UTILITY = 1e9
 
 
 @dataclass(frozen=True)
@@ -111,10 +109,6 @@ class SenseExpoFrontierConfig(PolicyConfig):
             ``reselect_tabu_steps`` steps, that place is no re-selection candidate until those
             expire, so a prediction that flickers as the robot moves cannot make it shuttle between
             two goals (one switch back is still allowed).
-        pocket_radius_m: a cluster whose predicted open area is closed (its gain flood runs out of
-            unobserved, not-obstacle cells before ``gain_radius_m``) and whose path cost is at most
-            this many metres is a *pocket*: pockets go first, nearest first, so the robot finishes a
-            side room it is next to instead of coming back for it later (0 = off).
     """
 
     variant: str = "prediction_gain"
@@ -134,7 +128,6 @@ class SenseExpoFrontierConfig(PolicyConfig):
     reselect_tabu_steps: int = 100
     reselect_tabu_radius_m: float = 2.0
     reselect_tabu_after: int = 2
-    pocket_radius_m: float = 0.0
 
     def _check(self, name: str, value: Any) -> str | None:
         if name == "variant" and value not in VARIANTS:
@@ -157,8 +150,6 @@ class SenseExpoFrontierConfig(PolicyConfig):
             return "must be an integer >= 0"
         if name == "reselect_tabu_after" and not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
             return "must be an integer >= 1"
-        if name == "pocket_radius_m" and not (is_real(value) and value >= 0):
-            return "must be a finite number of metres >= 0 (0 = off)"
         if name == "reselect_tabu_radius_m" and not (is_real(value) and value >= 0):
             return "must be a finite number of metres >= 0"
         if name == "reselect_on_prediction" and not isinstance(value, bool):
@@ -248,7 +239,7 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
             cell = snap_goal_cell(centroids_rc[k], cluster_members, allowed, standable)
             if cell is not None:
                 goal_cells[k] = cell
-        gains, closed = self.gains_m2(view, members)
+        gains = self.gains_m2(view, members)
         has_goal = goal_cells[:, 0] >= 0
         targets = goal_cells[has_goal]
         if extra_target_rc is not None:
@@ -258,10 +249,6 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
         costs[has_goal] = costs_all[: int(has_goal.sum())]
         extra_cost = float(costs_all[-1]) if extra_target_rc is not None and len(costs_all) else np.inf
         utilities = self.utility(gains, costs)
-        pocket_m = self.config.pocket_radius_m
-        if pocket_m > 0:  # closed pockets within reach come first, nearest first: finish them before leaving
-            pockets = closed & (costs <= pocket_m)
-            utilities = np.where(pockets, POCKET_UTILITY - costs, utilities)
         sizes_m2 = counts * res * res
         return FrontierClusters(members, centroids_rc, sizes_m2, costs, utilities, gains, goal_cells), extra_cost
 
@@ -276,9 +263,8 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
                 u = gains_m2 - self.config.gain_weight_m2_per_m * costs_m
         return np.where(np.isfinite(costs_m), u, -np.inf)
 
-    def gains_m2(self, view: PlannerView, members: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        """Predicted free area (m²) behind each cluster (the geodesic flood of the module docstring, step 3),
-        and whether that area is closed (the flood ran out of open cells before ``gain_radius_m``)."""
+    def gains_m2(self, view: PlannerView, members: list[np.ndarray]) -> np.ndarray:
+        """Predicted free area (m²) behind each cluster: the geodesic flood of the module docstring, step 3."""
         cfg = self.config
         observed, predicted = view.observed, view.predicted
         open_unknown = _open_unknown(observed, predicted, cfg.obstacle_above)
@@ -289,9 +275,9 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
         seeds = np.concatenate([m[:, 0] * w + m[:, 1] for m in members]).astype(np.int64)
         labels = np.concatenate([np.full(len(m), k, np.int32) for k, m in enumerate(members)])
         radius_cells = int(round(cfg.gain_radius_m / view.resolution_m))
-        gains, open_ended = _flood_gains(np.ascontiguousarray(open_unknown), np.ascontiguousarray(free_weight), seeds, labels,
-                                         len(members), radius_cells)
-        return gains * view.resolution_m**2, ~open_ended
+        gains = _flood_gains(np.ascontiguousarray(open_unknown), np.ascontiguousarray(free_weight), seeds, labels,
+                             len(members), radius_cells)
+        return gains * view.resolution_m**2
 
     # ------------------------------------------------------------------ goal selection
     def select_goal(self, view: PlannerView, allowed: np.ndarray) -> FrontierGoal | None:
@@ -347,8 +333,6 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
         if votes.size == 0:
             return -np.inf
         k = int(np.bincount(votes).argmax())
-        if clusters.utilities[k] >= POCKET_UTILITY / 2:  # still a pocket: scored the way its rivals are
-            return POCKET_UTILITY - cost_m
         return float(self.utility(clusters.gains_m2[k : k + 1], np.array([cost_m]))[0])
 
     def _reconsider_goal(self, view: PlannerView, allowed_fn: Callable[[], np.ndarray]) -> None:
@@ -411,14 +395,12 @@ def _open_unknown(observed: np.ndarray, predicted: np.ndarray, obstacle_above: f
 @numba.njit(cache=True, nogil=True)
 def _flood_gains(open_mask, free_weight, seeds, labels, n_labels, radius_cells):  # pragma: no cover - compiled
     """Multi-source 4-connected BFS from the seed cells through ``open_mask`` up to ``radius_cells`` steps;
-    each open cell goes to the first label that reaches it and adds its ``free_weight`` to that label's gain.
-    Also returns, per label, whether its region reached the radius (False: the open space behind it is closed)."""
+    each open cell goes to the first label that reaches it and adds its ``free_weight`` to that label's gain."""
     h, w = open_mask.shape
     owner = np.full(h * w, -1, np.int32)
     dist = np.zeros(h * w, np.int32)
     queue = np.empty(h * w + seeds.shape[0], np.int64)
     gains = np.zeros(n_labels, np.float64)
-    open_ended = np.zeros(n_labels, np.bool_)
     head, tail = 0, 0
     for i in range(seeds.shape[0]):
         s = seeds[i]
@@ -433,7 +415,6 @@ def _flood_gains(open_mask, free_weight, seeds, labels, n_labels, radius_cells):
         head += 1
         d = dist[cell]
         if d >= radius_cells:
-            open_ended[owner[cell]] = True
             continue
         r, c = cell // w, cell % w
         for k in range(4):
@@ -460,7 +441,7 @@ def _flood_gains(open_mask, free_weight, seeds, labels, n_labels, radius_cells):
             gains[owner[cell]] += flat_weight[n]
             queue[tail] = n
             tail += 1
-    return gains, open_ended
+    return gains
 
 
 def _best_reachable(clusters: FrontierClusters, allowed: np.ndarray, standable: np.ndarray, source: str) -> FrontierGoal | None:

@@ -52,7 +52,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from senseexpo_gym.atomic import atomic_write
+from senseexpo_gym.atomic import atomic_write, remove_stale_temp_files
 from senseexpo_gym.errors import ConfigError, MapNotFoundError, PredictorError
 from senseexpo_gym.predictors.base import UNCERTAIN_CHANNEL
 from senseexpo_gym.predictors.checkpoint import load_weights_into, save_checkpoint
@@ -318,6 +318,8 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
     out = Path(config.out).expanduser()
     out.parent.mkdir(parents=True, exist_ok=True)
     state_path = resume_path(out)
+    # A run killed while saving leaves a temp file (never a half-written checkpoint): remove this run's.
+    remove_stale_temp_files(out.parent, [out.name, state_path.name, best_path(out).name])
     step, elapsed_s, history = 0, 0.0, []
     if state_path.is_file():
         step, elapsed_s, history = _restore(state_path, config, use_resnet_pl, generator, discriminator, opt_g, opt_d)
