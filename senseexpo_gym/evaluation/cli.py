@@ -19,11 +19,14 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from senseexpo_gym.errors import ConfigError, SenseExpoError
+from senseexpo_gym.cli_common import OneLineArgumentParser, require_writable_folder, run_main
+from senseexpo_gym.errors import ConfigError
 from senseexpo_gym.evaluation.fingerprint import describe_code
 from senseexpo_gym.evaluation.plots import plot_all
-from senseexpo_gym.evaluation.runner import EvaluationConfig, PolicySpec, env_config_for, evaluate, procedural_maps
+from senseexpo_gym.evaluation.runner import EvaluationConfig, MapSpec, PolicySpec, env_config_for, evaluate, parse_map_spec, procedural_maps
 from senseexpo_gym.policies import POLICY_NAMES
+
+PROG = "senseexpo-bench"
 
 #: ``--quick``: three procedural houses and two procedural office floors, every policy, one seed,
 #: 1000 steps, two worker processes, the non-learned "smoothing" predictor unless --predictor is
@@ -82,8 +85,46 @@ def _env_predictor_spec(env_id: str, env_overrides: dict):
         return None
 
 
+def parse_maps(values: Sequence[str]) -> list[MapSpec]:
+    """The ``--maps`` values as map specs, each map file or folder checked to be of a readable format before anything runs."""
+    from senseexpo_gym.loaders import detect_map_format
+
+    maps = [spec for value in values for spec in parse_map_spec(value)]
+    if not maps:
+        raise ConfigError(f"--maps {' '.join(values)}: no map to run on")
+    for spec in maps:
+        path = spec.env_overrides.get("map_path")
+        if path is None:
+            continue
+        if Path(path).is_dir() and not any(Path(path).iterdir()):
+            raise ConfigError(f"--maps: map folder {path} is empty")
+        detect_map_format(path)
+    return maps
+
+
+def check_predictor_specs(specs: Sequence[str]) -> None:
+    """Build each predictor spec once, so an unknown name or a missing, foreign or corrupt checkpoint is refused before any episode runs."""
+    from senseexpo_gym.predictors.registry import make_predictor
+
+    for spec in specs:
+        make_predictor(spec)
+
+
+def check_env_id(env_id: str) -> None:
+    """A :class:`ConfigError` naming ``env_id`` when it is not a registered Gymnasium id."""
+    import gymnasium as gym
+
+    import senseexpo_gym  # noqa: F401  (registers the env ids)
+
+    try:
+        gym.spec(env_id)
+    except gym.error.Error as exc:
+        raise ConfigError(f"--env-id {env_id!r}: {exc}") from exc
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="senseexpo-bench", description="Run the SenseExpo exploration benchmark.")
+    """The ``senseexpo-bench`` argument parser (a bad flag or value: one line on stderr, exit status 2)."""
+    parser = OneLineArgumentParser(prog=PROG, description="Run the SenseExpo exploration benchmark.")
     parser.add_argument("--maps", nargs="+", help="map specs: 'procedural[:PRESET[:COUNT]]', a collection (kth, mrpb, houseexpo, ...) or map paths; none = --quick")
     parser.add_argument("--policies", nargs="+", default=list(POLICY_NAMES), choices=POLICY_NAMES, help="policies to compare (default: all)")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0], help="episode seeds (env and policy)")
@@ -105,24 +146,33 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``senseexpo-bench``; returns the process exit status."""
+    """Entry point of ``senseexpo-bench``; returns the process exit status (2 = bad input, one line on stderr)."""
     args = build_parser().parse_args(argv)
+    return run_main(PROG, lambda: run_benchmark(args), output=args.out)
+
+
+def run_benchmark(args: argparse.Namespace) -> int:
+    """Check every input and the output folder, run the episodes, write the tables and figures; the exit status."""
     quick = args.quick or not args.maps
-    maps = quick_maps() if quick else args.maps
-    max_steps = args.max_steps
+    check_env_id(args.env_id)
+    maps = quick_maps() if quick else parse_maps(args.maps)
+    if args.reference is not None and args.reference not in args.policies:
+        raise ConfigError(f"--reference {args.reference}: not one of the policies run ({', '.join(args.policies)})")
     workers = args.workers if args.workers is not None else (QUICK_WORKERS if quick else 1)
     predictor = args.predictor or (QUICK_PREDICTOR if quick else None)
     env_overrides = {"predictor": predictor} if predictor else {}
     out = Path(args.out)
-    try:
-        config = EvaluationConfig(env_id=args.env_id, env_overrides=env_overrides, max_steps=max_steps, workers=workers,
-                                  out_dir=str(out), progress=not args.no_progress)
-        mapex = mapex_overrides(args.mapex_predictor, quick, args.env_id, env_overrides) if "mapex" in args.policies else {}
-        policies = [PolicySpec(name, mapex) if name == "mapex" and mapex else name for name in args.policies]
-        result = evaluate(policies, maps, args.starts if args.starts else "published", args.seeds, config, retry_errors=args.retry_errors)
-    except SenseExpoError as exc:
-        print(f"senseexpo-bench: {exc}", file=sys.stderr)
-        return 2
+    config = EvaluationConfig(env_id=args.env_id, env_overrides=env_overrides, max_steps=args.max_steps, workers=workers,
+                              out_dir=str(out), progress=not args.no_progress)
+    env_predictor = _env_predictor_spec(args.env_id, env_overrides)
+    if env_predictor is not None:  # the env builds it in every episode: a bad one would fail each episode, not the run
+        check_predictor_specs([env_predictor])
+    mapex = mapex_overrides(args.mapex_predictor, quick, args.env_id, env_overrides) if "mapex" in args.policies else {}
+    if isinstance(mapex.get("predictor"), list):  # an ensemble: mapex_overrides builds a single predictor, not its members
+        check_predictor_specs(mapex["predictor"])
+    require_writable_folder(out, "output folder")
+    policies = [PolicySpec(name, mapex) if name == "mapex" and mapex else name for name in args.policies]
+    result = evaluate(policies, maps, args.starts if args.starts else "published", args.seeds, config, retry_errors=args.retry_errors)
     traces, summaries = result.write_csv(out)
     _, table = result.write_ratio_table(out, args.reference)
     figures = plot_all(result, out)
@@ -133,9 +183,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     for figure in figures:
         print(f"figure: {figure}")
     for e in errors:
-        print(f"senseexpo-bench: episode {e.key.episode_id} failed: {e.error}", file=sys.stderr)
+        print(f"{PROG}: episode {e.key.episode_id} failed: {e.error}", file=sys.stderr)
     if errors:
-        print(f"senseexpo-bench: {len(errors)} of {len(result.episodes)} episodes failed (left out of every table; "
+        print(f"{PROG}: {len(errors)} of {len(result.episodes)} episodes failed (left out of every table; "
               "rerun with --retry-errors to retry them)", file=sys.stderr)
     return 1 if errors else 0
 

@@ -1,7 +1,8 @@
 """Command-line entry points for the predictors: ``senseexpo-dataset``, ``senseexpo-train``, ``senseexpo-eval-predictor``, ``senseexpo-calibrate``.
 
 Each ``*_main(argv)`` parses its arguments, runs, and returns a process exit status (0 = ok,
-2 = bad input: a library error is printed as one line, no traceback).
+2 = bad input: a bad flag, a missing or foreign file, an unwritable output folder or a full disk
+is printed as one line, ``<prog>: error: ...``, no traceback; see :mod:`senseexpo_gym.cli_common`).
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from senseexpo_gym.atomic import atomic_write_bytes
-from senseexpo_gym.errors import SenseExpoError
+from senseexpo_gym.cli_common import OneLineArgumentParser, fail, require_writable_folder, run_main
+from senseexpo_gym.errors import ConfigError
 
 DEFAULT_DATASET_NAMES = {"train": "kth-train", "test": "kth-test", "houseexpo": "houseexpo-test"}
 DEFAULT_GLOBAL_DATASET_NAMES = {"train": "kth-train-global", "test": "kth-test-global", "houseexpo": "houseexpo-global"}
@@ -34,9 +36,25 @@ CALIBRATION_COLUMN_TITLES = {
 }
 
 
-def _fail(message: str) -> int:
-    print(f"error: {message}", file=sys.stderr)
-    return 2
+DATASET_PROG = "senseexpo-dataset"
+TRAIN_PROG = "senseexpo-train"
+EVAL_PROG = "senseexpo-eval-predictor"
+CALIBRATE_PROG = "senseexpo-calibrate"
+
+
+def check_predictor_specs(specs: Sequence[str]) -> None:
+    """Build each predictor spec once, so an unknown name or a missing, foreign or corrupt checkpoint is refused before any work."""
+    from senseexpo_gym.predictors.registry import make_predictor
+
+    for spec in specs:
+        make_predictor(spec)
+
+
+def require_writable_parent(path: Path, what: str) -> None:
+    """Refuse (before any work) an output file whose folder cannot be written or that is itself a folder."""
+    if Path(path).expanduser().is_dir():
+        raise ConfigError(f"{what} {path} is a folder; give the file to write")
+    require_writable_folder(Path(path).expanduser().parent, f"{what} folder")
 
 
 # --------------------------------------------------------------------------- senseexpo-dataset
@@ -53,7 +71,7 @@ def dataset_main(argv: Sequence[str] | None = None) -> int:
     )
     from senseexpo_gym.predictors.global_maps import generate_global_dataset
 
-    parser = argparse.ArgumentParser(prog="senseexpo-dataset", description="Generate predictor training / test samples with the simulator.")
+    parser = OneLineArgumentParser(prog=DATASET_PROG, description="Generate predictor training / test samples with the simulator.")
     parser.add_argument("--split", choices=SPLITS, required=True, help="train: KTH XML training floors; test: KTH test floors; houseexpo: HouseExpo PNGs")
     parser.add_argument("--samples", type=int, default=None, help="number of (window, label) pairs (local windows; required without --global-maps)")
     parser.add_argument("--global-maps", action="store_true",
@@ -69,13 +87,15 @@ def dataset_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     if not args.global_maps and args.samples is None:
-        return _fail("--samples is required for a local-window dataset (or pass --global-maps)")
+        return fail(DATASET_PROG, "--samples is required for a local-window dataset (or pass --global-maps)")
     name = DEFAULT_DATASET_NAMES[args.split] if not args.global_maps else DEFAULT_GLOBAL_DATASET_NAMES[args.split]
     out = args.out if args.out is not None else default_dataset_dir(name)
-    try:
+
+    def run() -> int:
         maps = split_maps(args.split, args.data_root)
         if args.floor_subset is not None:
             maps = floor_subset(maps, args.floor_subset)
+        require_writable_folder(out, "output folder")
         if args.global_maps:
             manifest = generate_global_dataset(maps, out, args.seed, episodes_per_map=args.episodes_per_map, split=args.split,
                                                progress=not args.no_progress)
@@ -88,12 +108,12 @@ def dataset_main(argv: Sequence[str] | None = None) -> int:
             window_cells=args.window_cells, shard_samples=args.shard_samples, progress=not args.no_progress,
             floor_subset=args.floor_subset,
         )
-    except (SenseExpoError, ValueError, FileNotFoundError) as exc:
-        return _fail(str(exc))
-    print(f"{manifest['samples']} samples from {len(manifest['floors_used'])} floors in {manifest['generation_s']} s "
-          f"({manifest['samples_per_s']} samples/s) -> {out}")
-    _print_unusable(manifest.get("unusable_floors", {}))
-    return 0
+        print(f"{manifest['samples']} samples from {len(manifest['floors_used'])} floors in {manifest['generation_s']} s "
+              f"({manifest['samples_per_s']} samples/s) -> {out}")
+        _print_unusable(manifest.get("unusable_floors", {}))
+        return 0
+
+    return run_main(DATASET_PROG, run, output=out)
 
 
 def _print_unusable(unusable: dict[str, str]) -> None:
@@ -108,17 +128,20 @@ def _print_unusable(unusable: dict[str, str]) -> None:
 
 
 def _load_config_file(path: Path) -> dict[str, Any]:
-    from senseexpo_gym.errors import ConfigError
+    """The TrainConfig fields of a JSON or YAML file (keys with '-' or '_'); a :class:`ConfigError` naming the file otherwise."""
+    import yaml
 
     if not path.is_file():
-        raise ConfigError(f"training config file {path} does not exist")
-    text = path.read_text()
-    if path.suffix.lower() in (".yaml", ".yml"):
-        import yaml
-
-        values = yaml.safe_load(text)
-    else:
-        values = json.loads(text)
+        raise ConfigError(f"training config file {path} does not exist" if not path.exists() else f"training config file {path} is not a file")
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"training config file {path} is not a text (JSON or YAML) file ({exc.reason} at byte {exc.start})") from exc
+    kind = "YAML" if path.suffix.lower() in (".yaml", ".yml") else "JSON"
+    try:
+        values = yaml.safe_load(text) if kind == "YAML" else json.loads(text)
+    except (yaml.YAMLError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"training config file {path} is not valid {kind} ({exc})") from exc
     if not isinstance(values, dict):
         raise ConfigError(f"training config file {path} must hold a mapping of TrainConfig fields")
     return {key.replace("-", "_"): value for key, value in values.items()}
@@ -129,7 +152,7 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     from senseexpo_gym.predictors.training import TrainConfig, train
 
     fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
-    parser = argparse.ArgumentParser(prog="senseexpo-train", description="Adversarial training of an occupancy predictor (resumes when <out>.resume.pt exists).")
+    parser = OneLineArgumentParser(prog=TRAIN_PROG, description="Adversarial training of an occupancy predictor (resumes when <out>.resume.pt exists).")
     parser.add_argument("--config", type=Path, default=None, help="JSON or YAML file of TrainConfig fields; flags override it")
     parser.add_argument("--data", dest="data_dir", default=None, help="training dataset folder (senseexpo-dataset output)")
     parser.add_argument("--val-data", dest="val_dir", default=None, help="validation dataset folder (PSNR / SSIM every --val-every steps)")
@@ -141,24 +164,27 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         parser.add_argument("--" + name.replace("_", "-"), dest=name, type=kind, default=None, help=f"default {fields[name].default!r}")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
-    try:
+
+    def run() -> int:
         values = _load_config_file(args.config) if args.config is not None else {}
         values.update({k: v for k, v in vars(args).items() if k in fields and v is not None})
         if args.no_progress:
             values["progress"] = False
         missing = [name for name in ("data_dir", "out") if name not in values]
         if missing:
-            return _fail(f"missing {', '.join('--data' if m == 'data_dir' else '--out' for m in missing)} (or the same keys in --config)")
+            return fail(TRAIN_PROG, f"missing {', '.join('--data' if m == 'data_dir' else '--out' for m in missing)} (or the same keys in --config)")
         unknown = sorted(set(values) - set(fields))
         if unknown:
-            return _fail(f"unknown training config key(s) {unknown}; known: {sorted(fields)}")
-        result = train(TrainConfig(**values))
-    except (SenseExpoError, ValueError, FileNotFoundError) as exc:
-        return _fail(str(exc))
-    last = result.history[-1] if result.history else {}
-    print(f"trained {result.step} steps in {result.elapsed_s:.0f} s -> {result.checkpoint}"
-          + (f"; last validation PSNR {last['psnr']:.3f} dB, SSIM {last['ssim']:.4f}" if last else ""))
-    return 0
+            return fail(TRAIN_PROG, f"unknown training config key(s) {unknown}; known: {sorted(fields)}")
+        config = TrainConfig(**values)
+        require_writable_parent(Path(config.out), "checkpoint")
+        result = train(config)
+        last = result.history[-1] if result.history else {}
+        print(f"trained {result.step} steps in {result.elapsed_s:.0f} s -> {result.checkpoint}"
+              + (f"; last validation PSNR {last['psnr']:.3f} dB, SSIM {last['ssim']:.4f}" if last else ""))
+        return 0
+
+    return run_main(TRAIN_PROG, run, output=args.out)
 
 
 # --------------------------------------------------------------------------- senseexpo-eval-predictor
@@ -254,7 +280,7 @@ def rows_to_markdown(rows: Sequence[dict[str, Any]], title: str = "", titles: di
 
 def eval_main(argv: Sequence[str] | None = None) -> int:
     """``senseexpo-eval-predictor --checkpoints a.pt senseexpo-s ... --data DIR [--out PREFIX]``: a Table-I-style comparison."""
-    parser = argparse.ArgumentParser(prog="senseexpo-eval-predictor", description="PSNR / SSIM (/ LPIPS / FID when weights exist) of predictors on a dataset.")
+    parser = OneLineArgumentParser(prog=EVAL_PROG, description="PSNR / SSIM (/ LPIPS / FID when weights exist) of predictors on a dataset.")
     parser.add_argument("--checkpoints", nargs="+", required=True, help="checkpoint paths or registered names (senseexpo-s, unet-s, smoothing, none, ...)")
     parser.add_argument("--data", required=True, help="dataset folder (senseexpo-dataset output; a --global-maps folder gives the global-vs-local table)")
     parser.add_argument("--paradigms", nargs="+", default=["global", "local"], help="whole-map datasets: global and / or local prediction")
@@ -275,6 +301,11 @@ def eval_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--reliability-figure", type=Path, default=None,
                         help="with --calibration: reliability-diagram PNG (default PREFIX.reliability.png with --out, else none)")
     args = parser.parse_args(argv)
+    return run_main(EVAL_PROG, lambda: _evaluate_command(args), output=args.out)
+
+
+def _evaluate_command(args: argparse.Namespace) -> int:
+    """``senseexpo-eval-predictor`` after parsing: check the inputs and outputs, then the table (or the calibration report)."""
     import torch
 
     from senseexpo_gym.predictors.figures import global_figure_rows, save_prediction_figure, window_figure_rows
@@ -284,30 +315,32 @@ def eval_main(argv: Sequence[str] | None = None) -> int:
     if args.calibration:
         return _calibration_report(args)
     if args.fit_data is not None or args.reliability_figure is not None:
-        return _fail("--fit-data and --reliability-figure need --calibration")
-    try:
-        whole_maps = is_global_dataset(args.data)
-        if whole_maps:
-            rows = evaluate_global_paradigms(args.checkpoints, args.data, args.paradigms, args.limit, progress=True)
-        else:
-            rows = evaluate_predictors(args.checkpoints, args.data, args.limit, with_perceptual=not args.no_perceptual)
-        if args.figure is not None:
-            figure_rows = (global_figure_rows(args.checkpoints, args.data, args.paradigms, args.figure_samples) if whole_maps
-                           else window_figure_rows(args.checkpoints, args.data, args.figure_samples))
-            save_prediction_figure(figure_rows, args.figure, title=str(args.data))
-    except (SenseExpoError, ValueError, FileNotFoundError) as exc:
-        return _fail(str(exc))
+        return fail(EVAL_PROG, "--fit-data and --reliability-figure need --calibration")
+    _check_eval_outputs(args)
+    check_predictor_specs(args.checkpoints)
+    whole_maps = is_global_dataset(args.data)
+    if whole_maps:
+        rows = evaluate_global_paradigms(args.checkpoints, args.data, args.paradigms, args.limit, progress=True)
+    else:
+        rows = evaluate_predictors(args.checkpoints, args.data, args.limit, with_perceptual=not args.no_perceptual)
+    if args.figure is not None:
+        figure_rows = (global_figure_rows(args.checkpoints, args.data, args.paradigms, args.figure_samples) if whole_maps
+                       else window_figure_rows(args.checkpoints, args.data, args.figure_samples))
+        save_prediction_figure(figure_rows, args.figure, title=str(args.data))
     table = rows_to_markdown(rows, title=f"{args.data}")
     print(table)
     if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(Path(str(args.out) + ".md"), table.encode())
-        text = io.StringIO(newline="")
-        writer = csv.DictWriter(text, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
-        atomic_write_bytes(Path(str(args.out) + ".csv"), text.getvalue().encode())
+        _write_rows(args.out, table, rows)
     return 0
+
+
+def _check_eval_outputs(args: argparse.Namespace) -> None:
+    """Refuse, before any work, an ``--out`` / ``--figure`` / ``--reliability-figure`` whose folder cannot be written."""
+    if args.out is not None:
+        require_writable_parent(Path(str(args.out) + ".md"), "--out")
+    for flag, path in (("--figure", args.figure), ("--reliability-figure", args.reliability_figure)):
+        if path is not None:
+            require_writable_parent(path, flag)
 
 
 def _write_rows(prefix: Path, table: str, rows: Sequence[dict[str, Any]]) -> None:
@@ -325,19 +358,22 @@ def _calibration_report(args: argparse.Namespace) -> int:
     """``senseexpo-eval-predictor --calibration``: the calibration table, ``PREFIX.{md,csv,json}`` and the reliability PNG."""
     from senseexpo_gym.predictors.calibration import evaluate_calibration, save_reliability_figure
     from senseexpo_gym.predictors.global_maps import is_global_dataset
+    from senseexpo_gym.predictors.dataset import read_manifest
 
-    try:
-        if is_global_dataset(args.data):
-            return _fail("--calibration needs a local-window dataset (not a --global-maps folder)")
-        rows = evaluate_calibration(args.checkpoints, args.data, args.limit, fit_dir=args.fit_data, fit_limit=args.fit_limit, n_bins=args.bins,
-                                    progress=lambda message: print(message, file=sys.stderr, flush=True))
-        figure = args.reliability_figure
-        if figure is None and args.out is not None:
-            figure = Path(str(args.out) + ".reliability.png")
-        if figure is not None:
-            save_reliability_figure(rows, figure, title=f"reliability over unobserved cells: {args.data}")
-    except (SenseExpoError, ValueError, FileNotFoundError) as exc:
-        return _fail(str(exc))
+    if is_global_dataset(args.data):
+        return fail(EVAL_PROG, "--calibration needs a local-window dataset (not a --global-maps folder)")
+    read_manifest(args.data)
+    if args.fit_data is not None:  # read only for torch predictors, after the first has been scored: checked up front
+        read_manifest(args.fit_data)
+    _check_eval_outputs(args)
+    check_predictor_specs(args.checkpoints)
+    rows = evaluate_calibration(args.checkpoints, args.data, args.limit, fit_dir=args.fit_data, fit_limit=args.fit_limit, n_bins=args.bins,
+                                progress=lambda message: print(message, file=sys.stderr, flush=True))
+    figure = args.reliability_figure
+    if figure is None and args.out is not None:
+        figure = Path(str(args.out) + ".reliability.png")
+    if figure is not None:
+        save_reliability_figure(rows, figure, title=f"reliability over unobserved cells: {args.data}")
     table = rows_to_markdown(rows, title=f"calibration: {args.data}", titles=CALIBRATION_COLUMN_TITLES)
     print(table)
     if figure is not None:
@@ -354,14 +390,19 @@ def _calibration_report(args: argparse.Namespace) -> int:
 
 def calibrate_main(argv: Sequence[str] | None = None) -> int:
     """``senseexpo-calibrate --checkpoints senseexpo-s ... --data VAL_DIR [--out FILE.json]``: fit temperatures (temperature scaling)."""
-    parser = argparse.ArgumentParser(prog="senseexpo-calibrate",
-                                     description="Fit each torch predictor's temperature (sigmoid(logits / T)) by minimising NLL on the unobserved cells of a validation set.")
+    parser = OneLineArgumentParser(prog=CALIBRATE_PROG,
+                                   description="Fit each torch predictor's temperature (sigmoid(logits / T)) by minimising NLL on the unobserved cells of a validation set.")
     parser.add_argument("--checkpoints", nargs="+", required=True, help="checkpoint paths or registered names of torch predictors")
     parser.add_argument("--data", required=True, type=Path, help="VALIDATION dataset folder (training floors, e.g. kth-val; never the test split)")
     parser.add_argument("--limit", type=int, default=None, help="use only the first N samples")
     parser.add_argument("--out", type=Path, default=None, help="write the fitted temperatures as JSON")
     parser.add_argument("--num-threads", type=int, default=1)
     args = parser.parse_args(argv)
+    return run_main(CALIBRATE_PROG, lambda: _calibrate_command(args), output=args.out)
+
+
+def _calibrate_command(args: argparse.Namespace) -> int:
+    """``senseexpo-calibrate`` after parsing: check the inputs and output, fit every temperature, write them."""
     import torch
 
     from senseexpo_gym.predictors.calibration import fit_predictor_temperature
@@ -369,15 +410,15 @@ def calibrate_main(argv: Sequence[str] | None = None) -> int:
     from senseexpo_gym.predictors.registry import make_predictor
 
     torch.set_num_threads(args.num_threads)
+    if args.out is not None:
+        require_writable_parent(args.out, "--out")
+    manifest = refuse_test_floors(args.data, "fitting temperatures")
+    predictors = {spec: make_predictor(spec) for spec in args.checkpoints}  # all built (checked) before the first fit
     fitted: dict[str, Any] = {}
-    try:
-        manifest = refuse_test_floors(args.data, "fitting temperatures")
-        for spec in args.checkpoints:
-            fit = fit_predictor_temperature(make_predictor(spec), args.data, args.limit)
-            fitted[spec] = fit.to_dict()
-            print(f"{spec}: T = {fit.temperature:.4f} (NLL {fit.nll_before:.4f} -> {fit.nll_after:.4f} nats over {fit.cells} unobserved cells)")
-    except (SenseExpoError, ValueError, FileNotFoundError) as exc:
-        return _fail(str(exc))
+    for spec, predictor in predictors.items():
+        fit = fit_predictor_temperature(predictor, args.data, args.limit)
+        fitted[spec] = fit.to_dict()
+        print(f"{spec}: T = {fit.temperature:.4f} (NLL {fit.nll_before:.4f} -> {fit.nll_after:.4f} nats over {fit.cells} unobserved cells)")
     if args.out is not None:
         record = {"data": str(args.data), "split": manifest.get("split"), "seed": manifest.get("seed"),
                   "samples": min(manifest.get("samples", 0), args.limit or manifest.get("samples", 0)), "temperatures": fitted}

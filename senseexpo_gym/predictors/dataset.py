@@ -369,7 +369,12 @@ def _progress_bar(total: int, description: str, enabled: bool) -> Any:
 
 def read_manifest(data_dir: str | os.PathLike, expected_format: str = DATASET_FORMAT, expected_version: int = DATASET_FORMAT_VERSION) -> dict[str, Any]:
     """The manifest of a dataset folder, checked to be of ``expected_format`` / version; a clear error for a missing or foreign folder."""
-    path = Path(data_dir).expanduser() / MANIFEST_NAME
+    folder = Path(data_dir).expanduser()
+    if folder.is_file():
+        raise MapFormatError(f"dataset {folder} is a file, not a dataset folder (create one with senseexpo-dataset)")
+    if not folder.exists():
+        raise MapNotFoundError(f"dataset folder {folder} does not exist (create it with senseexpo-dataset)")
+    path = folder / MANIFEST_NAME
     if not path.is_file():
         raise MapNotFoundError(f"dataset folder {path.parent} has no {MANIFEST_NAME} (create it with senseexpo-dataset)")
     try:
