@@ -142,13 +142,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--env-sweep", action="store_true", help="also sweep the env's predict_every_steps and window_cells (ENV_SWEEP)")
     parser.add_argument("--predictors", nargs="*", default=[],
                         help="also run the base planner and Algorithm 1 with each of these predictors (which predictor plans fastest)")
+    parser.add_argument("--first-maps", type=int, default=None, help="use only the first N maps of the set (a cheaper slice of it)")
     parser.add_argument("--reuse-reference", action="store_true",
                         help="take the base episodes (nearest frontier and the planner configurations) stored in --out as they are, "
                              "without checking their fingerprints, and run only the --env-sweep / --predictors groups")
     parser.add_argument("--out", default="runs/tune-senseexpo")
     args = parser.parse_args(argv)
 
-    maps = training_maps(args.floors, args.procedural, args.map_seed)
+    maps = training_maps(args.floors, args.procedural, args.map_seed)[: args.first_maps]
     configs = configurations(args.only)
 
     def run(env_overrides: dict[str, Any], named: dict[str, dict[str, Any]], folder: str, with_reference: bool):

@@ -5,8 +5,11 @@ from __future__ import annotations
 import json
 from types import SimpleNamespace
 
+import gymnasium as gym
 import numpy as np
 import pytest
+
+import senseexpo_gym  # noqa: F401  (registers the env ids)
 
 from senseexpo_gym.core.belief import BeliefMap
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, components_containing
@@ -268,3 +271,23 @@ def test_short_kth_episode_explores(data_root):
     env.close()
     assert policy.selections >= 3 and policy.last_selection_time_s < 1.0
     assert info["coverage"] > start + 0.3, (start, info["coverage"])
+
+
+def test_mc_dropout_episodes_are_reproducible_from_their_seed_whatever_torch_drew_before():
+    import torch
+
+    env = gym.make("SenseExpo-v0", floorplan_preset="house", map_pick="fixed", map_index=3, predictor="senseexpo-s", window_cells=128)
+
+    def episode(torch_seed: int) -> tuple:
+        torch.manual_seed(torch_seed)  # other torch users of the process: must not change the episode
+        policy = make_policy("mapex", predictor=env.unwrapped.predictor, window_cells=128)
+        assert policy.uncertainty_method == "mc_dropout"
+        last = run_policy(env, policy, steps=40, seed=0)["last"]
+        pose = last["planner_view"].pose
+        return last["step"], round(last["coverage"], 12), round(pose.x_m, 9), round(pose.y_m, 9)
+
+    first = episode(0)
+    assert episode(12345) == first
+    after_episode = torch.rand(3)  # the episode drew nothing from the process's own torch stream
+    torch.manual_seed(12345)
+    assert torch.equal(after_episode, torch.rand(3))

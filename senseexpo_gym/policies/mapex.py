@@ -299,6 +299,10 @@ class MapExPolicy(ExplorationPolicy):
         super().reset(seed)
         self.prediction: GlobalPrediction | None = None
         self._tile_cache: _TileCache | None = None
+        # MC dropout draws its masks from torch's generator seeded from (episode seed, draw number),
+        # so an episode is reproducible from its seed whatever else ran in the process.
+        self._dropout_seed = 0 if seed is None else int(seed)
+        self._dropout_draws = 0
 
     # ------------------------------------------------------------------ goal selection
     def select_goal(self, view: PlannerView, allowed: np.ndarray) -> FrontierGoal | None:
@@ -385,7 +389,12 @@ class MapExPolicy(ExplorationPolicy):
         if method == "ensemble":
             return np.stack([p(tiles) for p in self.predictors])
         if method == "mc_dropout":
-            with _DropoutForcedOn(_torch_module_with_dropout(self.predictors[0])):
+            import torch
+
+            draw_seed = int(np.random.SeedSequence([self._dropout_seed, self._dropout_draws]).generate_state(1)[0])
+            self._dropout_draws += 1
+            with torch.random.fork_rng(devices=[]), _DropoutForcedOn(_torch_module_with_dropout(self.predictors[0])):
+                torch.manual_seed(draw_seed)  # inside fork_rng: the process's own torch stream is left as it was
                 return np.stack([self.predictors[0](tiles) for _ in range(self.config.mc_dropout_samples)])
         return self.predictors[0](tiles)[None]
 
