@@ -135,6 +135,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--policies", nargs="+", help="run (or report) only these policy names (as in the tables)")
     parser.add_argument("--report-only", action="store_true", help="run nothing: tables and figures of the finished episodes")
     parser.add_argument("--published-seeds", type=int, nargs="+", default=[0], help="seeds run from each published start")
+    parser.add_argument("--coverage-target", type=float, default=None,
+                        help="end episodes once observed coverage reaches this (e.g. 0.9: T to 80 / 90 %% is unchanged, the run "
+                             "is cheaper, but the end-of-episode figures and terminations then describe the shortened episodes)")
     parser.add_argument("--mapex-ensemble", nargs="+", metavar="CHECKPOINT",
                         help="LaMa-S checkpoints (e.g. the three floor-subset members): adds the mapex_ensemble policy")
     args = parser.parse_args(argv)
@@ -152,7 +155,10 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"== {label}, env predictor {predictor}: {len(found)} finished episodes", flush=True)
                 episodes += found
                 continue
-            config = EvaluationConfig(env_id=env_id, env_overrides={"predictor": predictor}, max_steps=args.max_steps,
+            env_overrides = {"predictor": predictor}
+            if args.coverage_target is not None:
+                env_overrides["coverage_target"] = args.coverage_target
+            config = EvaluationConfig(env_id=env_id, env_overrides=env_overrides, max_steps=args.max_steps,
                                       workers=args.workers, out_dir=str(out))
             print(f"== {label}, env predictor {predictor}: {len(maps)} maps, seeds {seeds}", flush=True)
             policies = [p for p in policy_specs(predictor, args.mapex_ensemble) if not args.policies or getattr(p, "name", p) in args.policies]

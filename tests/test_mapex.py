@@ -204,6 +204,13 @@ def test_ensemble_mean_and_variance_are_exact_across_members():
         resolve_uncertainty([ConstantPredictor(0.3), ConstantPredictor(0.5)], "bernoulli")
 
 
+def test_the_shipped_ensemble_name_expands_to_its_three_members():
+    from senseexpo_gym.evaluation.cli import mapex_predictor_specs
+
+    assert mapex_predictor_specs(["lama-s-ensemble"], quick=False) == ["lama-s-subset-0", "lama-s-subset-1", "lama-s-subset-2"]
+    assert mapex_predictor_specs(["a.pt,b.pt"], quick=False) == ["a.pt", "b.pt"]
+
+
 def test_bench_cli_and_runner_build_and_record_the_ensemble(tmp_path):
     from senseexpo_gym.evaluation.cli import build_parser, mapex_overrides
     from senseexpo_gym.evaluation.runner import EvaluationConfig, PolicySpec, _make_policy, evaluate, procedural_maps

@@ -75,3 +75,29 @@ def test_missing_or_unknown_shipped_checkpoint_is_a_clear_error(monkeypatch, tmp
     with pytest.raises(PredictorError, match="holds architecture 'unet', expected 'senseexpo_net'"):
         monkeypatch.setitem(pretrained.PRETRAINED, "senseexpo-s", ("unet_s.pt", "senseexpo_net"))
         make_predictor("senseexpo-s")
+
+
+def test_the_bce_fine_tune_and_the_lama_ensemble_members_load_with_their_recipes(kth_test_windows):
+    bce = make_predictor("senseexpo-s-bce")
+    recipe = load_checkpoint(pretrained.pretrained_checkpoint_path("senseexpo-s-bce"))[1]["extra"]["recipe"]
+    assert bce.model.arch_name == "senseexpo_net" and recipe["init_from"] == "senseexpo-s" and recipe["bce_weight"] == 1.0
+    windows, labels = kth_test_windows
+    unobserved = windows[:, 1] > 0.5
+
+    def band_share(probabilities):
+        p = probabilities[unobserved]
+        return float(((p >= 0.1) & (p <= 0.9)).mean())
+
+    # the BCE term makes the net hedge where it cannot know: more unobserved cells in the planner's uncertain band
+    assert band_share(bce(windows)) > 2 * band_share(make_predictor("senseexpo-s")(windows))
+
+    members = pretrained.ENSEMBLES["lama-s-ensemble"]
+    subsets = []
+    predictions = []
+    for name in members:
+        _, meta = load_checkpoint(pretrained.pretrained_checkpoint_path(name), expected_arch="lama")
+        subsets.append(meta["extra"]["dataset"]["floor_subset"])
+        predictions.append(make_predictor(name)(windows[:32]))
+    assert subsets == ["0/3", "1/3", "2/3"]  # disjoint thirds of the training floors
+    variance = np.var(np.stack(predictions), axis=0)[unobserved[:32]]
+    assert (variance > 0.01).mean() > 0.01  # the members disagree somewhere: the ensemble variance MapEx scores is real

@@ -45,8 +45,12 @@ def quick_maps() -> list:
 
 
 def mapex_predictor_specs(values: Sequence[str] | None, quick: bool) -> list[str]:
-    """The ``--mapex-predictor`` values split on commas; [] = the env's predictor (``env``, or none given with --quick)."""
+    """The ``--mapex-predictor`` values split on commas, a shipped ensemble name (``lama-s-ensemble``) expanded to
+    its members; [] = the env's predictor (``env``, or none given with --quick)."""
+    from senseexpo_gym.predictors.pretrained import ENSEMBLES
+
     specs = [part.strip() for value in (values or []) for part in str(value).split(",") if part.strip()]
+    specs = [member for spec in specs for member in ENSEMBLES.get(spec, (spec,))]
     if not specs:
         specs = [] if quick else [DEFAULT_MAPEX_PREDICTOR]
     if "env" in specs:
@@ -135,7 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--mapex-predictor", nargs="+", default=None, metavar="PREDICTOR",
                         help=f"predictor name or checkpoint for the MapEx planner's global prediction (default {DEFAULT_MAPEX_PREDICTOR}; "
                              "with --quick the env's); 'env' = the env's predictor; several (space- or comma-separated, "
-                             "e.g. a.pt b.pt c.pt) = MapEx's ensemble, whose variance scores the frontiers")
+                             "e.g. a.pt b.pt c.pt, or the shipped lama-s-ensemble) = MapEx's ensemble, whose variance scores the frontiers")
     parser.add_argument("--env-id", default="SenseExpo-v0", help="registered env id")
     parser.add_argument("--out", default="senseexpo-bench-results", help="output folder (episodes/, CSV and markdown tables, figures)")
     parser.add_argument("--reference", default=None, help="policy the time ratios are relative to (default nearest_frontier)")

@@ -1,4 +1,5 @@
-"""The shipped predictor checkpoints, registered by name: ``"senseexpo-s"`` (SenseExpoNet-S), ``"unet-s"`` (U-Net-S), ``"lama-s"`` (LaMa-S).
+"""The shipped predictor checkpoints, registered by name: ``"senseexpo-s"`` (SenseExpoNet-S), ``"unet-s"`` (U-Net-S), ``"lama-s"`` (LaMa-S),
+and ``"lama-s-subset-0/1/2"`` (the LaMa-S ensemble members of the MapEx-style baseline, ``"lama-s-ensemble"``).
 
 The files live in the package (``senseexpo_gym/predictors/weights/``, see ``MODEL_CARD.md``
 there) and are found with :mod:`importlib.resources`, so they work offline on a fresh install.
@@ -22,9 +23,17 @@ WEIGHTS_FOLDER = "weights"
 #: Registered name -> (checkpoint file in the weights folder, architecture it must hold).
 PRETRAINED: dict[str, tuple[str, str]] = {
     "senseexpo-s": ("senseexpo_s.pt", "senseexpo_net"),
+    # SenseExpoNet-S fine-tuned 250 steps with a BCE term added to the paper's loss (model card): it plans better.
+    "senseexpo-s-bce": ("senseexpo_s_bce.pt", "senseexpo_net"),
     "unet-s": ("unet_s.pt", "unet"),
     "lama-s": ("lama_s.pt", "lama"),
+    # MapEx-style ensemble members: LaMa-S trained on disjoint thirds of the KTH XML training floors (model card).
+    "lama-s-subset-0": ("lama_s_subset_0.pt", "lama"),
+    "lama-s-subset-1": ("lama_s_subset_1.pt", "lama"),
+    "lama-s-subset-2": ("lama_s_subset_2.pt", "lama"),
 }
+#: Shipped ensembles by name: ``senseexpo-bench --mapex-predictor lama-s-ensemble`` expands to its members.
+ENSEMBLES: dict[str, tuple[str, ...]] = {"lama-s-ensemble": ("lama-s-subset-0", "lama-s-subset-1", "lama-s-subset-2")}
 
 
 def pretrained_checkpoint_path(name: str) -> Path:
