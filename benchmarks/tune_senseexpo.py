@@ -114,7 +114,7 @@ def paired_ratios(episodes, policy: str, reference: str = "nearest_frontier", co
 #: Env parameters swept one at a time with the base planner (the window's side in cells and how
 #: often the predictor runs). Nearest frontier never reads the prediction, so its episodes from
 #: the base env are the reference for these groups too (its trajectory is the same in each).
-ENV_SWEEP: dict[str, list[Any]] = {"predict_every_steps": [1, 10], "window_cells": [192, 320]}
+ENV_SWEEP: dict[str, list[Any]] = {"predict_every_steps": [2, 10], "window_cells": [192, 320]}
 
 
 def paired_rows(reference, result, names: list[str]) -> list[tuple[str, dict[float, tuple[float, int]], float]]:

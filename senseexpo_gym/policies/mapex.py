@@ -59,14 +59,16 @@ falls in two subsets), with the shipped LaMa-S recipe (model card) and seeds 0-2
     done
     senseexpo-bench --maps kth --policies mapex --mapex-predictor lama_s_subset_{0,1,2}.pt
 
-Without an ensemble the fallback above is used and recorded.
+They ship as ``lama-s-subset-0/1/2`` (``--mapex-predictor lama-s-ensemble``). Without an
+ensemble the fallback above is used and recorded.
 
 **Remaining differences from castacks/MapEx** (variant ``"mapex"``):
 
 * Predictor: MapEx runs (big-)LaMa on the whole padded map at once; here the members predict
   ``window_cells`` tiles of the observed map (the env's window encoding), so context does not
-  cross tile borders. The default member is this package's LaMa-S, and without three
-  subset-trained checkpoints the variance is MC dropout / Bernoulli, not an ensemble.
+  cross tile borders. The members are LaMa-S (0.7M parameters, trained here on 6,000 windows
+  each), not MapEx's big LaMa. ``senseexpo-bench``'s default MapEx predictor is still the single
+  ``lama-s`` (MC dropout variance); ``--mapex-predictor lama-s-ensemble`` gives the ensemble.
 * Variance: population variance (``ddof=0``); MapEx's ``torch.var`` is the unbiased one,
   ``K / (K - 1)`` times larger, which does not change which frontier wins.
 * Prediction freshness: MapEx predicts at every goal selection; here the prediction is at
