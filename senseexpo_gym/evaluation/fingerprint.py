@@ -103,15 +103,11 @@ def checkpoint_hashes(specs: Iterable[Any]) -> dict[str, str]:
 
 def policy_identity(name: str, overrides: Mapping[str, Any], factory_name: str | None) -> dict[str, Any]:
     """The policy's name and full config (defaults included); a factory-built policy by its overrides and factory."""
-    from senseexpo_gym.policies import _FACTORIES
+    from senseexpo_gym.policies import POLICY_NAMES, policy_config
 
     settings = {k: v for k, v in overrides.items() if k != "predictor"}
-    if factory_name is None and name in _FACTORIES:
-        config_type = _FACTORIES[name][0]
-        try:
-            settings = dataclasses.asdict(config_type(**settings))
-        except TypeError as exc:
-            raise ConfigError(f"bad config for policy {name!r}: {exc}") from exc
+    if factory_name is None and name in POLICY_NAMES:
+        settings = dataclasses.asdict(policy_config(name, **settings))
     return {"name": name, "config": settings, "factory": factory_name, "predictor": overrides.get("predictor")}
 
 

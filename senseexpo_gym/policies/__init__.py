@@ -26,22 +26,27 @@ _FACTORIES: dict[str, tuple[type, Callable[..., ExplorationPolicy]]] = {
 POLICY_NAMES = tuple(_FACTORIES)
 
 
-def make_policy(name: str, predictor: Predictor | list[Predictor] | None = None, **config: Any) -> ExplorationPolicy:
-    """Build a policy by name with config overrides; MapEx needs ``predictor`` (one predictor or an ensemble list)."""
+def policy_config(name: str, **config: Any) -> PolicyConfig:
+    """The full config (defaults filled in) that ``make_policy(name, **config)`` builds its policy with."""
     if name not in _FACTORIES:
         raise ConfigError(f"unknown policy {name!r}; known policies: {list(POLICY_NAMES)}")
-    config_type, factory = _FACTORIES[name]
     try:
-        cfg = config_type(**config)
+        return _FACTORIES[name][0](**config)
     except TypeError as exc:
         raise ConfigError(f"bad config for policy {name!r}: {exc}") from exc
+
+
+def make_policy(name: str, predictor: Predictor | list[Predictor] | None = None, **config: Any) -> ExplorationPolicy:
+    """Build a policy by name with config overrides; MapEx needs ``predictor`` (one predictor or an ensemble list)."""
+    cfg = policy_config(name, **config)
+    factory = _FACTORIES[name][1]
     if name == MapExPolicy.name and predictor is None:
         raise ConfigError("policy 'mapex' needs a predictor (or a list of them) for its global prediction")
     return factory(predictor, cfg)
 
 
 __all__ = [
-    "ExplorationPolicy", "FrontierGoal", "PolicyConfig", "FrontierRegionConfig", "POLICY_NAMES", "make_policy",
+    "ExplorationPolicy", "FrontierGoal", "PolicyConfig", "FrontierRegionConfig", "POLICY_NAMES", "make_policy", "policy_config",
     "NearestFrontierPolicy", "NearestFrontierConfig", "SenseExpoFrontierPolicy", "SenseExpoFrontierConfig",
     "MapExPolicy", "MapExConfig", "RandomFrontierPolicy", "RandomFrontierConfig",
 ]
