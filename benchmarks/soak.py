@@ -375,7 +375,7 @@ def run_episode(spec: dict[str, Any]) -> dict[str, Any]:
 
     import senseexpo_gym  # noqa: F401  (registers the env ids)
     from senseexpo_gym.errors import SenseExpoError
-    from senseexpo_gym.policies import make_policy
+    from senseexpo_gym.evaluation.runner import PolicySpec, make_episode_policy
 
     record = dict(spec)
     record.update(status="ok", failure_kind=None, failure_step=None, message=None, steps=0, termination=None, metrics=None)
@@ -397,10 +397,7 @@ def run_episode(spec: dict[str, Any]) -> dict[str, Any]:
         checker = EpisodeChecker(env)
         checker.step(observation, info, recount=True)
         phase = "policy"
-        policy_config = dict(spec["policy_config"])
-        if spec["policy"] == "mapex":
-            policy_config.setdefault("window_cells", env.unwrapped.config.window_cells)
-        policy = make_policy(spec["policy"], predictor=env.unwrapped.predictor, **policy_config)
+        policy = make_episode_policy(PolicySpec(spec["policy"], dict(spec["policy_config"])), env)
         policy.reset(spec["seed"])
         termination = "budget"
         while step < spec["step_budget"]:
@@ -463,17 +460,13 @@ def _one_torch_thread() -> None:
         torch.set_num_threads(1)
 
 
-def _restore_torch(rng_state: Any) -> None:
-    """Put torch's thread count and global generator back as they were before the run (the soak may run inside pytest)."""
+def _restore_torch_threads() -> None:
+    """Put torch's thread count back as it was before the run (the soak may run inside pytest)."""
     global _torch_threads_before
     torch = sys.modules.get("torch")
-    if torch is None:
-        return
-    if _torch_threads_before is not None:
+    if torch is not None and _torch_threads_before is not None:
         torch.set_num_threads(_torch_threads_before)
         _torch_threads_before = None
-    if rng_state is not None:
-        torch.set_rng_state(rng_state)
 
 
 def _worker(args: tuple[int, int, int]) -> dict[str, Any]:
@@ -609,7 +602,6 @@ def run_soak(episodes: int, seed: int = 0, start_index: int = 0, out_dir: str | 
 
     log = EpisodeLog(path)
     status: Counter = Counter(r.get("status") for r in records.values())
-    torch_rng = sys.modules["torch"].get_rng_state() if "torch" in sys.modules else None
     t0 = time.perf_counter()
     try:
         with tqdm(total=len(wanted), initial=len(records), disable=not progress, desc="soak", unit="ep", dynamic_ncols=True) as bar:
@@ -623,7 +615,7 @@ def run_soak(episodes: int, seed: int = 0, start_index: int = 0, out_dir: str | 
                     on_record(record)
     finally:
         log.close()
-        _restore_torch(torch_rng)
+        _restore_torch_threads()
     return SoakResult(records, todo, time.perf_counter() - t0, path)
 
 

@@ -14,7 +14,7 @@ import argparse
 import os
 import sys
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import NoReturn
 
@@ -59,6 +59,14 @@ def require_writable_folder(path: str | os.PathLike, what: str = "output folder"
     except OSError as exc:
         raise ConfigError(f"{what} {folder} is not writable ({exc.strerror or exc})") from exc
     return folder
+
+
+def check_predictor_specs(specs: Sequence[str]) -> None:
+    """Build each predictor spec once, so an unknown name or a missing, foreign or corrupt checkpoint is refused before any work."""
+    from senseexpo_gym.predictors.registry import make_predictor
+
+    for spec in specs:
+        make_predictor(spec)
 
 
 def os_error_message(exc: OSError, output: str | os.PathLike | None = None) -> str:

@@ -252,13 +252,13 @@ def test_cli_quick_style_run_writes_tables_and_figures(tmp_path):
 
 
 def test_a_policy_can_get_its_own_predictor_instead_of_the_envs():
-    from senseexpo_gym.evaluation.runner import _make_policy
+    from senseexpo_gym.evaluation.runner import make_episode_policy
     from senseexpo_gym.predictors.heuristic import SmoothingPredictor, UniformPredictor
 
     env = gym.make("SenseExpo-v0", predictor="smoothing")
     try:
-        assert isinstance(_make_policy(PolicySpec("mapex"), env).predictors[0], SmoothingPredictor)
-        own = _make_policy(PolicySpec("mapex", {"predictor": "none", "refresh_every_steps": 3}), env)
+        assert isinstance(make_episode_policy(PolicySpec("mapex"), env).predictors[0], SmoothingPredictor)
+        own = make_episode_policy(PolicySpec("mapex", {"predictor": "none", "refresh_every_steps": 3}), env)
         assert isinstance(own.predictors[0], UniformPredictor) and own.config.refresh_every_steps == 3
     finally:
         env.close()

@@ -213,14 +213,14 @@ def test_the_shipped_ensemble_name_expands_to_its_three_members():
 
 def test_bench_cli_and_runner_build_and_record_the_ensemble(tmp_path):
     from senseexpo_gym.evaluation.cli import build_parser, mapex_overrides
-    from senseexpo_gym.evaluation.runner import EvaluationConfig, PolicySpec, _make_policy, evaluate, procedural_maps
+    from senseexpo_gym.evaluation.runner import EvaluationConfig, PolicySpec, make_episode_policy, evaluate, procedural_maps
 
     args = build_parser().parse_args(["--maps", "kth", "--mapex-predictor", "a.pt,b.pt", "c.pt"])
     assert mapex_overrides(args.mapex_predictor, False, args.env_id, {}) == {"predictor": ["a.pt", "b.pt", "c.pt"], "uncertainty": "ensemble"}
     assert mapex_overrides(["smoothing"], False, args.env_id, {}) == {"predictor": "smoothing", "uncertainty": "bernoulli"}
     assert mapex_overrides(["env"], True, args.env_id, {"predictor": "none"}) == {"uncertainty": "bernoulli"}
     env = SimpleNamespace(unwrapped=SimpleNamespace(predictor=UniformPredictor(), config=SimpleNamespace(window_cells=64)))
-    policy = _make_policy(PolicySpec("mapex", {"predictor": ["smoothing", "none", "smoothing"]}), env)
+    policy = make_episode_policy(PolicySpec("mapex", {"predictor": ["smoothing", "none", "smoothing"]}), env)
     assert len(policy.predictors) == 3 and policy.uncertainty_method == "ensemble" and policy.config.window_cells == 64
     overrides = {"predictor": ["smoothing", "none"], "uncertainty": "ensemble"}
     config = EvaluationConfig(env_overrides={"predictor": "smoothing"}, max_steps=15, out_dir=str(tmp_path), progress=False)

@@ -16,7 +16,7 @@ import pytest
 
 import senseexpo_gym  # noqa: F401  (registers the env ids)
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
-from senseexpo_gym.evaluation.runner import PolicySpec, _make_policy
+from senseexpo_gym.evaluation.runner import PolicySpec, make_episode_policy
 from senseexpo_gym.metrics import (
     METRIC_NAMES, ExplorationMetrics, ReferenceMetrics, reference_evaluation_region, reference_metrics,
 )
@@ -108,7 +108,7 @@ def test_incremental_metrics_equal_the_reference_at_every_step(env_id, policy_na
         inner = env.unwrapped
         region = reference_evaluation_region(inner.grid)
         assert np.array_equal(region, inner._metrics._region), "the reference and the counters disagree on R"
-        policy = _make_policy(PolicySpec(policy_name), env)
+        policy = make_episode_policy(PolicySpec(policy_name), env)
         policy.reset(seed)
         steps = 0
         while True:

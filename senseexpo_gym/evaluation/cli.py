@@ -19,7 +19,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
-from senseexpo_gym.cli_common import OneLineArgumentParser, require_writable_folder, run_main
+from senseexpo_gym.cli_common import OneLineArgumentParser, check_predictor_specs, require_writable_folder, run_main
 from senseexpo_gym.errors import ConfigError
 from senseexpo_gym.evaluation.fingerprint import describe_code
 from senseexpo_gym.evaluation.plots import plot_all
@@ -104,14 +104,6 @@ def parse_maps(values: Sequence[str]) -> list[MapSpec]:
             raise ConfigError(f"--maps: map folder {path} is empty")
         detect_map_format(path)
     return maps
-
-
-def check_predictor_specs(specs: Sequence[str]) -> None:
-    """Build each predictor spec once, so an unknown name or a missing, foreign or corrupt checkpoint is refused before any episode runs."""
-    from senseexpo_gym.predictors.registry import make_predictor
-
-    for spec in specs:
-        make_predictor(spec)
 
 
 def check_env_id(env_id: str) -> None:

@@ -296,7 +296,7 @@ def run_episode(job: EpisodeJob) -> EpisodeRecord:
         env = _env_for(job)
         options = {"start_index": job.key.start} if job.key.start is not None else None
         observation, info = env.reset(seed=job.key.seed, options=options)
-        policy = _make_policy(job.policy, env)
+        policy = make_episode_policy(job.policy, env)
         policy.reset(job.key.seed)
         _record(trace, info, time.perf_counter() - t0)
         while True:
@@ -321,7 +321,8 @@ def run_episode(job: EpisodeJob) -> EpisodeRecord:
     return record
 
 
-def _make_policy(spec: PolicySpec, env: gym.Env) -> ExplorationPolicy:
+def make_episode_policy(spec: PolicySpec, env: gym.Env) -> ExplorationPolicy:
+    """The policy of ``spec`` for an episode in ``env``: the env's predictor unless the spec names its own, MapEx tiles of the env's window."""
     if spec.factory is not None:
         return spec.factory(env)
     overrides = dict(spec.overrides)

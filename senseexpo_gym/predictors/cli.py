@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from senseexpo_gym.atomic import atomic_write_bytes
-from senseexpo_gym.cli_common import OneLineArgumentParser, fail, require_writable_folder, run_main
+from senseexpo_gym.cli_common import OneLineArgumentParser, check_predictor_specs, fail, require_writable_folder, run_main
 from senseexpo_gym.errors import ConfigError
 
 DEFAULT_DATASET_NAMES = {"train": "kth-train", "test": "kth-test", "houseexpo": "houseexpo-test"}
@@ -40,14 +40,6 @@ DATASET_PROG = "senseexpo-dataset"
 TRAIN_PROG = "senseexpo-train"
 EVAL_PROG = "senseexpo-eval-predictor"
 CALIBRATE_PROG = "senseexpo-calibrate"
-
-
-def check_predictor_specs(specs: Sequence[str]) -> None:
-    """Build each predictor spec once, so an unknown name or a missing, foreign or corrupt checkpoint is refused before any work."""
-    from senseexpo_gym.predictors.registry import make_predictor
-
-    for spec in specs:
-        make_predictor(spec)
 
 
 def require_writable_parent(path: Path, what: str) -> None:
