@@ -15,7 +15,8 @@ overlap (the headline: target >= 0.95), ``centre`` = coverage cells its centre c
 
 Starts: the published start poses (``pubK``), else the 4 random starts the env draws for the
 floor (``start_mode="published"`` falls back to ``random_free_pose``; ``sNo`` / ``sNn``: reset
-seed N, drawn on the old / the new grid, since the draw depends on the grid's free cells). ``--native`` adds the new model on the native 0.05 m KTH grid: a physical
+seed N, drawn on the old grid anywhere, as the env drew before / on the new grid inside the region the
+robot's disk can drive through, as the env draws now). ``--native`` adds the new model on the native 0.05 m KTH grid: a physical
 reference (a room unreachable there is closed in the raster itself). The MRPB 10 cm maps are
 loaded at their own resolution, so only the cost map differs there.
 """
@@ -68,7 +69,8 @@ def report(collection: str, root: Path, radius_m: float, native: bool, options: 
         if not starts:  # the env's random starts: as drawn on the old grid (before) and on the new one (now)
             seeds = [index + k * len(paths) for k in range(4)]
             for tag, drawn_on in (("o", old_grid), ("n", grid)):
-                starts += [(f"s{seed}{tag}", pose) for seed, pose in zip(seeds, env_start_poses(drawn_on, index, len(paths)))]
+                drawn = env_start_poses(drawn_on, index, len(paths), radius_m=None if tag == "o" else radius_m)
+                starts += [(f"s{seed}{tag}", pose) for seed, pose in zip(seeds, drawn)]
         w_old, w_new = old_weights(old_grid, radius_m), new_weights(grid, radius_m)
         w_native = new_weights(native_grid, radius_m) if native_grid is not None else None
         name = path.name if collection == "kth" else path.parent.name

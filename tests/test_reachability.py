@@ -18,10 +18,11 @@ from senseexpo_gym.loaders import list_collection, load_collection_map
 from senseexpo_gym.loaders.kth_grid import halve_keeping_openings, load_kth_grid
 from senseexpo_gym.robot import InflatedCostMap, Navigator, NavigatorConfig, RobotBody, RobotConfig, plan_path
 from senseexpo_gym.robot.costmap import CONTACT_MARGIN_M
-from senseexpo_gym.robot.reachability import disk_footprint, env_start_poses, known_belief, reach_from
+from senseexpo_gym.core.grid import disk_footprint
+from senseexpo_gym.robot.reachability import env_start_poses, known_belief, reach_from
 
 RADIUS_M = 0.2
-REACH_TARGET = 0.97  # achieved: 0.977 (50052754) at worst, from every start that is not physically shut in
+REACH_TARGET = 0.97  # achieved: 0.977 (50052754) at worst, from every env start
 
 
 def new_weights(grid: OccupancyGrid, radius_m: float = RADIUS_M) -> np.ndarray:
@@ -184,8 +185,37 @@ def test_every_kth_floor_is_reachable_from_the_env_starts(kth_floors):
             if reach.body < REACH_TARGET:
                 shut_in.append((grid.name, physical.body))
     assert checked == 4 * len(kth_floors)
-    # one random start of 50052754 lies in a room that only 0.1-0.2 m seams join to the rest, even in the raster
-    assert all(physical < 0.05 for _, physical in shut_in) and len(shut_in) <= 1, shut_in
+    assert not shut_in, shut_in  # random starts are drawn in the region the disk can drive through
+
+
+def test_a_random_start_sealed_in_a_closet_is_redrawn_and_every_other_start_stays(kth_floors):
+    """Reset seed 32 on 50052754 used to draw a start in a room only 0.1-0.2 m seams join to the floor (1.9 % reachable).
+
+    Starts whose first draw is in the drivable region do not move: the benchmark's random starts
+    (seeds 0-3 on every floor without published starts) are the ones its results were measured from.
+    """
+    from gymnasium.utils import seeding
+
+    from senseexpo_gym.core.grid import largest_drivable_region
+    from senseexpo_gym.loaders.starts import random_free_pose
+
+    names = [grid.name for grid, _ in kth_floors]
+    grid, _ = kth_floors[names.index("50052754")]
+    old = random_free_pose(grid, seeding.np_random(32)[0], clearance_m=0.4)
+    new = random_free_pose(grid, seeding.np_random(32)[0], clearance_m=0.4, robot_radius_m=RADIUS_M)
+    assert reach_from(grid, new_weights(grid), old, RADIUS_M).body < 0.05  # the closet
+    assert reach_from(grid, new_weights(grid), new, RADIUS_M).body >= REACH_TARGET
+    region = largest_drivable_region(grid.cells, RADIUS_M / grid.resolution_m)
+    assert region[grid.cell_of(new.x_m, new.y_m)] and not region[grid.cell_of(old.x_m, old.y_m)]
+    moved = 0
+    for floor, _ in kth_floors:
+        if floor.start_poses:
+            continue
+        for seed in range(4):
+            before = random_free_pose(floor, seeding.np_random(seed)[0], clearance_m=0.4)
+            after = random_free_pose(floor, seeding.np_random(seed)[0], clearance_m=0.4, robot_radius_m=RADIUS_M)
+            moved += before != after
+    assert moved == 0
 
 
 def test_the_plan3_start_behind_the_narrow_door_now_reaches_the_floor_and_drives_out(kth_floors, data_root):
@@ -193,7 +223,7 @@ def test_the_plan3_start_behind_the_narrow_door_now_reaches_the_floor_and_drives
     grid, native = kth_floors[names.index("50010536_PLAN3")]
     start = Pose(86.85, 3.05, 0.0)  # the env's start for reset seed 2 on the occupancy-wins grid
     mapex = load_collection_map("kth", list_collection("kth", data_root)[names.index(grid.name)], data_root, 0.1, downsample="occupancy-wins")
-    assert env_start_poses(mapex, names.index(grid.name), len(names))[0][:2] == pytest.approx(start[:2])
+    assert env_start_poses(mapex, names.index(grid.name), len(names), radius_m=None)[0][:2] == pytest.approx(start[:2])
     assert reach_from(grid, new_weights(grid), start, RADIUS_M).body >= REACH_TARGET
     body = RobotBody(grid, RobotConfig(radius_m=RADIUS_M, step_length_m=0.3))
     navigator = Navigator(body, InflatedCostMap(grid.shape, grid.resolution_m, RADIUS_M), NavigatorConfig())

@@ -195,7 +195,8 @@ class ExplorationEnv(gym.Env):
             if not 0 <= int(index) < len(grid.start_poses):
                 raise SenseExpoError(f"options['start_index'] = {index!r}: map {grid.name!r} has {len(grid.start_poses)} start poses")
             return grid.validate_pose(grid.start_poses[int(index)])
-        return random_free_pose(grid, self.np_random, clearance_m=self.config.start_clearance_m)
+        return random_free_pose(grid, self.np_random, clearance_m=self.config.start_clearance_m,
+                                robot_radius_m=self.config.robot.radius_m)
 
     def _goal_from_action(self, action: Any) -> tuple[float, float]:
         try:

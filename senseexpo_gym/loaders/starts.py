@@ -17,7 +17,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from senseexpo_gym.core.grid import FREE, OCCUPIED, OccupancyGrid, Pose, clearance_cells_map, components_containing
+from senseexpo_gym.core.grid import FREE, OCCUPIED, OccupancyGrid, Pose, clearance_cells_map, components_containing, largest_drivable_region
 from senseexpo_gym.errors import ConfigError, MapContentError, StartPoseError
 
 # Largest grid a loader builds (cells); guards against corrupt headers asking for absurd sizes.
@@ -115,9 +115,14 @@ def random_free_pose(
     rng: np.random.Generator,
     clearance_m: float = 0.3,
     within_coverage: bool = True,
+    robot_radius_m: float | None = None,
 ) -> Pose:
     """A uniformly drawn pose at the centre of a free cell with ``clearance_m`` to the nearest non-free cell, random heading.
 
+    With ``robot_radius_m`` the pose also lies in the largest region a
+    disk of that radius can drive through (:func:`~senseexpo_gym.core.grid.largest_drivable_region`), so a start is
+    never sealed in a closet: a first draw outside it is redrawn inside it, and every first draw
+    inside it is kept, so starts that were already fine do not move.
     Deterministic for a seeded ``rng``; the pose passes ``grid.validate_pose(pose, clearance_m)``.
     Raises :class:`StartPoseError` when no (coverage) cell has that clearance.
     """
@@ -133,7 +138,19 @@ def random_free_pose(
     if flat.size == 0:
         region = "coverage region" if within_coverage else "map"
         raise StartPoseError(f"map {grid.name!r}: no free cell of the {region} has {clearance_m:.2f} m clearance")
-    row, col = np.unravel_index(flat[rng.integers(flat.size)], candidates.shape)
+    index = int(flat[rng.integers(flat.size)])
+    if robot_radius_m is not None:
+        if not (isinstance(robot_radius_m, (int, float)) and math.isfinite(robot_radius_m) and robot_radius_m > 0):
+            raise ConfigError(f"robot_radius_m must be a finite number > 0, got {robot_radius_m!r}")
+        main = largest_drivable_region(grid.cells, robot_radius_m / grid.resolution_m).ravel()
+        if not main[index]:  # sealed off from most of the map: redraw among the candidates inside the main region
+            inside = flat[main[flat]]
+            if inside.size == 0:
+                raise StartPoseError(f"map {grid.name!r}: no free cell with {clearance_m:.2f} m clearance lies in the region "
+                                     f"a {robot_radius_m:.2f} m disk can drive through")
+            index = int(inside[rng.integers(inside.size)])
+    row, col = np.unravel_index(index, candidates.shape)
     x_m, y_m = grid.cell_to_world(row + 0.5, col + 0.5)
     heading_rad = float(rng.uniform(-math.pi, math.pi))
     return Pose(x_m, y_m, heading_rad)
+

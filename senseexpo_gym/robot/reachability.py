@@ -15,14 +15,13 @@ those of ``random_free_pose`` with the reset seeds that pick the map in a ``per-
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from senseexpo_gym.core.frontiers import reachable_mask
-from senseexpo_gym.core.grid import FREE, OCCUPIED, OccupancyGrid, Pose
+from senseexpo_gym.core.grid import FREE, OCCUPIED, OccupancyGrid, Pose, disk_footprint
 
 
 @dataclass(frozen=True)
@@ -38,14 +37,6 @@ def known_belief(grid: OccupancyGrid) -> np.ndarray:
     return np.where(grid.cells == FREE, FREE, OCCUPIED).astype(np.uint8)
 
 
-def disk_footprint(radius_cells: float) -> np.ndarray:
-    """uint8 kernel of the cell offsets whose square a disk of ``radius_cells`` centred on a cell centre overlaps."""
-    reach = int(math.ceil(radius_cells + 0.5))
-    offsets = np.arange(-reach, reach + 1)
-    gap = np.maximum(np.abs(offsets) - 0.5, 0.0)
-    return ((gap[:, None] ** 2 + gap[None, :] ** 2) < radius_cells**2).astype(np.uint8)
-
-
 def reach_from(grid: OccupancyGrid, weights: np.ndarray, start: Pose | tuple[float, float], radius_m: float) -> Reach:
     """:class:`Reach` of the coverage region of ``grid`` from a world start on A* ``weights`` of the known map."""
     cell = grid.cell_of(float(start[0]), float(start[1]))
@@ -56,12 +47,15 @@ def reach_from(grid: OccupancyGrid, weights: np.ndarray, start: Pose | tuple[flo
     return Reach(centre=float((reachable & coverage).sum()) / total, body=float((touched & coverage).sum()) / total)
 
 
-def env_start_poses(grid: OccupancyGrid, map_index: int, map_count: int, count: int = 4, clearance_m: float = 0.4) -> list[Pose]:
+def env_start_poses(
+    grid: OccupancyGrid, map_index: int, map_count: int, count: int = 4, clearance_m: float = 0.4, radius_m: float | None = 0.2
+) -> list[Pose]:
     """The map's published start poses, else the ``count`` random starts of reset seeds ``map_index + k * map_count``.
 
     Those are the seeds that pick map ``map_index`` in a ``map_pick="per-seed"`` env; the env
     seeds its ``np_random`` with the reset seed and draws ``random_free_pose`` with
-    ``start_clearance_m`` (0.4 m by default).
+    ``start_clearance_m`` (0.4 m by default) inside the region its ``radius_m`` disk can drive through
+    (``radius_m=None``: anywhere, as the env drew before that rule).
     """
     if grid.start_poses:
         return list(grid.start_poses)
@@ -70,5 +64,6 @@ def env_start_poses(grid: OccupancyGrid, map_index: int, map_count: int, count: 
     from senseexpo_gym.loaders.starts import random_free_pose
 
     return [
-        random_free_pose(grid, seeding.np_random(map_index + k * map_count)[0], clearance_m=clearance_m) for k in range(count)
+        random_free_pose(grid, seeding.np_random(map_index + k * map_count)[0], clearance_m=clearance_m, robot_radius_m=radius_m)
+        for k in range(count)
     ]
