@@ -266,7 +266,7 @@ def test_extreme_actions_are_valid_goals(corner):
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.array(corner, np.float32))
     view = info["planner_view"]
-    row, col = view.world_to_cell_index(*env.unwrapped._goal_xy_m)
+    row, col = view.cell_of(*env.unwrapped._goal_xy_m)
     h, w = view.shape
     assert row == (0 if corner[1] > 0 else h - 1) and col == (w - 1 if corner[0] > 0 else 0)
 

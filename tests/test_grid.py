@@ -181,3 +181,52 @@ def test_components_containing_uses_4_connectivity_and_falls_back_to_the_largest
 def test_grid_validation_errors(cells, coverage, message):
     with pytest.raises(MapContentError, match=message):
         OccupancyGrid(cells=cells, resolution_m=0.1, coverage=coverage)
+
+
+# ---------------------------------------------------------------------- GridFrame: the one place of every conversion
+def test_grid_frame_conversions_round_trip_and_match_the_conventions():
+    from senseexpo_gym.core.frame import GridFrame
+
+    frame = GridFrame((40, 60), 0.05, (-1.3, 2.7))
+    rng = np.random.default_rng(0)
+    rows, cols = rng.uniform(0, 40, 200), rng.uniform(0, 60, 200)
+    x, y = frame.cell_to_world(rows, cols)
+    back_r, back_c = frame.world_to_cell(x, y)
+    np.testing.assert_allclose(back_r, rows, atol=1e-9)
+    np.testing.assert_allclose(back_c, cols, atol=1e-9)
+    assert frame.cell_to_world(40, 0) == pytest.approx((-1.3, 2.7))  # lower-left corner: bottom edge of the last row
+    assert frame.cell_of(*frame.cell_centre_m(0, 59)) == (0, 59)  # row 0 is the top
+    assert frame.size_m == pytest.approx((3.0, 2.0))
+    # normalised goals: (-1, -1) lower-left, (1, 1) upper-right, round trip through the centre of every corner cell
+    assert frame.normalised_from_world(-1.3, 2.7) == pytest.approx([-1, -1])
+    assert frame.normalised_from_world(1.7, 4.7) == pytest.approx([1, 1])
+    assert frame.cell_of(*frame.world_from_normalised(np.array([1.0, 1.0]))) == (0, 59)
+    assert frame.cell_of(*frame.world_from_normalised(np.array([-1.0, -1.0]))) == (39, 0)
+    for r, c in [(0, 0), (39, 59), (17, 23)]:
+        assert frame.cell_of(*frame.world_from_normalised(frame.normalised_from_cell(r, c))) == (r, c)
+    assert frame.normalised_from_world(100.0, -100.0) == pytest.approx([1, -1])  # clipped to the map's extent
+
+
+def test_every_component_shares_the_grid_frame():
+    from senseexpo_gym.core.belief import BeliefMap
+    from senseexpo_gym.core.frame import GridFrame
+    from senseexpo_gym.sensors import Lidar, LidarConfig
+
+    grid = random_grid(3)
+    belief = BeliefMap.for_grid(grid)
+    lidar = Lidar(LidarConfig(num_beams=8), grid)
+    scan = lidar.scan((grid.cell_to_world(0.5, 0.5)), np.random.default_rng(0))
+    assert grid.frame == belief.frame == lidar.frame == scan.frame == GridFrame(grid.shape, 0.05, (-1.3, 2.7))
+    assert grid.world_to_cell(0.1, 3.0) == grid.frame.world_to_cell(0.1, 3.0)
+    assert grid.with_updates(resolution_m=0.1).frame.resolution_m == 0.1  # the frame follows the grid's fields
+
+
+@pytest.mark.parametrize(("shape", "resolution_m", "origin_m", "problem"), [
+    ((0, 5), 0.1, (0, 0), "shape"), ((5, 5), 0.0, (0, 0), "resolution_m"), ((5, 5), 0.1, (math.nan, 0), "origin_m"),
+    ((5,), 0.1, (0, 0), "shape"),
+])
+def test_a_bad_grid_frame_names_the_field(shape, resolution_m, origin_m, problem):
+    from senseexpo_gym.core.frame import GridFrame
+
+    with pytest.raises(MapContentError, match=problem):
+        GridFrame(shape, resolution_m, origin_m)

@@ -370,7 +370,7 @@ def test_exact_corner_crossing_is_blocked_if_either_side_cell_blocks(blocked: st
     beam's direction is exactly ``(-offset_sin, offset_cos)``; choosing it as twice the distances
     to the two boundaries makes both crossing distances exactly 0.5.
     """
-    from senseexpo_gym.sensors import _raycast
+    from senseexpo_gym.core import raycast
 
     row0, col0 = 5.6, 5.7
     to_col_boundary, to_row_boundary = 6 - col0, 6 - row0  # exact (Sterbenz)
@@ -382,10 +382,10 @@ def test_exact_corner_crossing_is_blocked_if_either_side_cell_blocks(blocked: st
         cells[5, 6] = OCCUPIED
     if blocked in ("row", "both"):
         cells[6, 5] = OCCUPIED
-    blocking = _raycast.padded_blocking_mask(cells)
+    blocking = raycast.padded_blocking_mask(cells)
     out = (np.empty(1), np.empty((1, 2)), np.empty(1), np.empty(1, dtype=bool), np.empty((1, 2), dtype=np.int64))
     offsets = np.array([math.atan2(-d_row, d_col)])
-    _raycast.cast_beams(blocking, row0, col0, 0.0, offsets, np.array([d_col]), np.array([-d_row]), 100.0, 0.1, 10.0,
+    raycast.cast_beams(blocking, row0, col0, 0.0, offsets, np.array([d_col]), np.array([-d_row]), 100.0, 0.1, 10.0,
                         np.zeros(1, dtype=bool), *out)
     angles, directions, ranges_m, hits, end_rc = out
     np.testing.assert_array_equal(directions[0], [d_row, d_col])
@@ -394,8 +394,8 @@ def test_exact_corner_crossing_is_blocked_if_either_side_cell_blocks(blocked: st
     # the belief replay walks the same cells: side cells touched only at the corner stay unknown
     observed = np.ones((12, 12), dtype=np.uint8)
     predicted = np.full((12, 12), 0.5, dtype=np.float32)
-    _raycast.mark_beams(observed, predicted, np.zeros((12, 12), dtype=bool), row0, col0, directions, 100.0, hits, end_rc,
-                        np.zeros(1, dtype=bool), 0.1, _raycast.new_stats())
+    raycast.mark_beams(observed, predicted, np.zeros((12, 12), dtype=bool), row0, col0, directions, 100.0, hits, end_rc,
+                        np.zeros(1, dtype=bool), 0.1, raycast.new_stats())
     assert observed[5, 5] == FREE and observed[expected_end] == OCCUPIED
     assert (observed == UNKNOWN).sum() == 144 - 2
 

@@ -28,10 +28,11 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
+from senseexpo_gym.core import raycast
+from senseexpo_gym.core.frame import GridFrame
 from senseexpo_gym.core.grid import EMPTY_WINDOW, FREE, OCCUPIED, UNKNOWN, CellWindow, OccupancyGrid, Pose
+from senseexpo_gym.core.scan import BeamCast, LidarScan
 from senseexpo_gym.errors import ConfigError, PredictorError
-from senseexpo_gym.sensors import _raycast
-from senseexpo_gym.sensors.lidar import LidarScan
 
 #: Prior occupancy probability of a cell nothing is known about.
 PRIOR_PROBABILITY = 0.5
@@ -107,6 +108,7 @@ class BeliefMap:
         self.shape = (h, w)
         self.resolution_m = float(resolution_m)
         self.origin_m = origin
+        self.frame = GridFrame(self.shape, self.resolution_m, origin)
         self.free_probability_threshold = float(thr)
         self.coverage_mask = coverage
         self.coverage_cells = int(np.count_nonzero(coverage))
@@ -139,16 +141,21 @@ class BeliefMap:
         self.predicted_free_coverage_cells = self.coverage_cells if PRIOR_PROBABILITY < self.free_probability_threshold else 0
 
     # ------------------------------------------------------------------ frame
-    # The grid's coordinate conventions, reused as-is (they read shape, origin_m, resolution_m).
-    world_to_cell = OccupancyGrid.world_to_cell
-    cell_to_world = OccupancyGrid.cell_to_world
-    cell_of = OccupancyGrid.cell_of
-    contains_cell = OccupancyGrid.contains_cell
+    def world_to_cell(self, x_m: float | np.ndarray, y_m: float | np.ndarray) -> tuple:
+        """World metres to continuous cell coordinates (row, col): :meth:`GridFrame.world_to_cell`."""
+        return self.frame.world_to_cell(x_m, y_m)
 
-    @property
-    def frame(self) -> tuple:
-        """``(shape, resolution_m, origin_m)``, comparable with ``Lidar.frame`` and ``LidarScan.frame``."""
-        return (self.shape, self.resolution_m, self.origin_m)
+    def cell_to_world(self, row: float | np.ndarray, col: float | np.ndarray) -> tuple:
+        """Continuous cell coordinates to world metres: :meth:`GridFrame.cell_to_world`."""
+        return self.frame.cell_to_world(row, col)
+
+    def cell_of(self, x_m: float, y_m: float) -> tuple[int, int]:
+        """Integer (row, col) of the cell containing a world point: :meth:`GridFrame.cell_of`."""
+        return self.frame.cell_of(x_m, y_m)
+
+    def contains_cell(self, row: int, col: int) -> bool:
+        """True when cell (row, col) lies on the map."""
+        return self.frame.contains_cell(row, col)
 
     @property
     def observed(self) -> np.ndarray:
@@ -175,7 +182,7 @@ class BeliefMap:
 
         Walks every non-dropped beam again along ``scan.directions`` up to its recorded end cell
         (``scan.end_cells_rc``; max range for a beam without a hit), so it needs no ground truth.
-        ``Lidar.scan_into`` does the same update fused with the scan, about twice as fast.
+        :meth:`cast_and_integrate` does the same update fused with the cast, about twice as fast.
         """
         if not isinstance(scan, LidarScan):
             raise ConfigError(f"integrate_scan needs a LidarScan, got {type(scan).__name__}")
@@ -185,32 +192,43 @@ class BeliefMap:
         if pose != scan.pose:
             raise ConfigError(f"integrate_scan pose {pose} differs from the pose the scan was taken at {scan.pose}")
         row0, col0 = self.world_to_cell(pose.x_m, pose.y_m)
-        stats = _raycast.new_stats()
-        _raycast.mark_beams(
+        stats = raycast.new_stats()
+        raycast.mark_beams(
             self._observed, self._predicted, self.coverage_mask, row0, col0, scan.directions,
             scan.max_range_m / self.resolution_m, scan.hits, scan.end_cells_rc, scan.dropped,
             self.free_probability_threshold, stats,
         )
-        return self._commit_kernel_stats(stats)
+        return self._commit_stats(stats)
 
-    def _kernel_state(self) -> tuple:
-        """Package-internal (used by ``Lidar.scan_into``): the writable buffers, threshold and a fresh stats vector."""
-        return self._observed, self._predicted, self.coverage_mask, self.free_probability_threshold, _raycast.new_stats()
+    def cast_and_integrate(self, cast: BeamCast) -> BeliefUpdate:
+        """Cast a lidar sweep on its ground-truth blocking mask and mark what its beams cross, in one fused pass.
 
-    def _commit_kernel_stats(self, stats: np.ndarray) -> BeliefUpdate:
-        """Package-internal: fold a marking kernel's statistics into the counters and describe the update."""
-        new_observed = int(stats[_raycast.STAT_NEW_OBSERVED])
+        Fills ``cast``'s outputs exactly as :meth:`BeamCast.cast` does and updates the belief
+        exactly as :meth:`integrate_scan` of the resulting scan would (``Lidar.scan_into`` uses it).
+        """
+        if not isinstance(cast, BeamCast):
+            raise ConfigError(f"cast_and_integrate needs a BeamCast, got {type(cast).__name__}")
+        if cast.frame != self.frame:
+            raise ConfigError(f"the beams are cast on a grid with frame {cast.frame}, the belief map has {self.frame}")
+        stats = raycast.new_stats()
+        raycast.cast_and_mark_beams(*cast.geometry_arguments(), self._observed, self._predicted, self.coverage_mask,
+                                    self.free_probability_threshold, stats, *cast.output_arguments())
+        return self._commit_stats(stats)
+
+    def _commit_stats(self, stats: np.ndarray) -> BeliefUpdate:
+        """Fold a marking kernel's statistics into the counters and describe the update."""
+        new_observed = int(stats[raycast.STAT_NEW_OBSERVED])
         if new_observed == 0:
             return BeliefUpdate(EMPTY_WINDOW, 0, 0, 0, 0, 0)
-        new_coverage = int(stats[_raycast.STAT_NEW_COVERAGE])
-        pred_delta = int(stats[_raycast.STAT_PRED_FREE_COVERAGE_DELTA])
+        new_coverage = int(stats[raycast.STAT_NEW_COVERAGE])
+        pred_delta = int(stats[raycast.STAT_PRED_FREE_COVERAGE_DELTA])
         self.observed_cells += new_observed
         self.observed_coverage_cells += new_coverage
         self.predicted_free_coverage_cells += pred_delta
-        window = CellWindow(int(stats[_raycast.STAT_ROW_MIN]), int(stats[_raycast.STAT_ROW_MAX]) + 1,
-                            int(stats[_raycast.STAT_COL_MIN]), int(stats[_raycast.STAT_COL_MAX]) + 1)
-        return BeliefUpdate(window, new_observed, int(stats[_raycast.STAT_NEW_FREE]),
-                            int(stats[_raycast.STAT_NEW_OCCUPIED]), new_coverage, pred_delta)
+        window = CellWindow(int(stats[raycast.STAT_ROW_MIN]), int(stats[raycast.STAT_ROW_MAX]) + 1,
+                            int(stats[raycast.STAT_COL_MIN]), int(stats[raycast.STAT_COL_MAX]) + 1)
+        return BeliefUpdate(window, new_observed, int(stats[raycast.STAT_NEW_FREE]),
+                            int(stats[raycast.STAT_NEW_OCCUPIED]), new_coverage, pred_delta)
 
     # ------------------------------------------------------------------ predictor windows
     def window_bounds(self, center_rc: tuple[int, int], side_cells: int) -> tuple[CellWindow, CellWindow]:

@@ -12,6 +12,8 @@ Conventions (used everywhere in the library, documented once here):
   counter-clockwise from +x.
 * Continuous cell coordinates ``(row, col)`` are floats: the cell ``(r, c)`` spans
   ``[r, r + 1) x [c, c + 1)``; its centre is ``(r + 0.5, c + 0.5)``.
+* Where a grid lies in the world is its :class:`~senseexpo_gym.core.frame.GridFrame`
+  (``grid.frame``), the one place every world / cell / normalised-goal conversion is written.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from typing import Iterable, NamedTuple, Sequence
 import cv2
 import numpy as np
 
+from senseexpo_gym.core.frame import GridFrame
 from senseexpo_gym.errors import MapContentError, StartPoseError
 
 FREE = np.uint8(0)
@@ -61,6 +64,7 @@ class OccupancyGrid:
     source: str = "array"
     coverage: np.ndarray | None = None
     start_poses: tuple[Pose, ...] = field(default_factory=tuple)
+    frame: GridFrame = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         cells = np.asarray(self.cells)
@@ -93,6 +97,7 @@ class OccupancyGrid:
         object.__setattr__(self, "resolution_m", float(self.resolution_m))
         object.__setattr__(self, "origin_m", (float(self.origin_m[0]), float(self.origin_m[1])))
         object.__setattr__(self, "start_poses", tuple(Pose(*map(float, p)) for p in self.start_poses))
+        object.__setattr__(self, "frame", GridFrame(cells.shape, self.resolution_m, self.origin_m))
 
     # ------------------------------------------------------------------ geometry
     @property
@@ -103,8 +108,7 @@ class OccupancyGrid:
     @property
     def size_m(self) -> tuple[float, float]:
         """(width, height) of the map in metres."""
-        h, w = self.shape
-        return (w * self.resolution_m, h * self.resolution_m)
+        return self.frame.size_m
 
     @property
     def free_mask(self) -> np.ndarray:
@@ -124,31 +128,20 @@ class OccupancyGrid:
         return float(self.coverage.sum()) * self.resolution_m**2
 
     def world_to_cell(self, x_m: float | np.ndarray, y_m: float | np.ndarray) -> tuple:
-        """World metres to continuous cell coordinates (row, col), floats; see the module docstring."""
-        h = self.shape[0]
-        col = (np.asarray(x_m, dtype=float) - self.origin_m[0]) / self.resolution_m
-        row = h - (np.asarray(y_m, dtype=float) - self.origin_m[1]) / self.resolution_m
-        if np.ndim(col) == 0:
-            return float(row), float(col)
-        return row, col
+        """World metres to continuous cell coordinates (row, col): :meth:`GridFrame.world_to_cell`."""
+        return self.frame.world_to_cell(x_m, y_m)
 
     def cell_to_world(self, row: float | np.ndarray, col: float | np.ndarray) -> tuple:
-        """Continuous cell coordinates to world metres; pass ``r + 0.5`` for the centre of cell ``r``."""
-        h = self.shape[0]
-        x = self.origin_m[0] + np.asarray(col, dtype=float) * self.resolution_m
-        y = self.origin_m[1] + (h - np.asarray(row, dtype=float)) * self.resolution_m
-        if np.ndim(x) == 0:
-            return float(x), float(y)
-        return x, y
+        """Continuous cell coordinates to world metres: :meth:`GridFrame.cell_to_world`."""
+        return self.frame.cell_to_world(row, col)
 
     def cell_of(self, x_m: float, y_m: float) -> tuple[int, int]:
-        """Integer (row, col) index of the cell containing a world point (may lie off the map)."""
-        r, c = self.world_to_cell(x_m, y_m)
-        return int(math.floor(r)), int(math.floor(c))
+        """Integer (row, col) of the cell containing a world point: :meth:`GridFrame.cell_of`."""
+        return self.frame.cell_of(x_m, y_m)
 
     def contains_cell(self, row: int, col: int) -> bool:
-        h, w = self.shape
-        return 0 <= row < h and 0 <= col < w
+        """True when cell (row, col) lies on the map."""
+        return self.frame.contains_cell(row, col)
 
     def is_free_at(self, x_m: float, y_m: float) -> bool:
         """True when the world point lies on a free cell of the map."""

@@ -6,13 +6,12 @@ its arrays are read-only views of the env's own buffers (no copy per step).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from senseexpo_gym.core.frame import GridFrame
 from senseexpo_gym.core.grid import Pose
-
-EDGE_INSET_CELLS = 1e-6
 
 
 @dataclass(frozen=True, eq=False)
@@ -33,6 +32,7 @@ class PlannerView:
         was_predicted: (H, W) bool, True where a local prediction was ever fused (elsewhere an
             unobserved cell holds the 0.5 prior, not a prediction); None = not provided.
         prediction_count: how many local predictions were fused so far (changes when the prediction updates).
+        frame: the :class:`GridFrame` of the maps (from their shape, ``resolution_m`` and ``origin_m``).
     """
 
     observed: np.ndarray
@@ -46,6 +46,7 @@ class PlannerView:
     step: int = 0
     was_predicted: np.ndarray | None = None
     prediction_count: int = 0
+    frame: GridFrame = field(init=False, repr=False)
 
     _ARRAY_FIELDS = ("observed", "predicted", "cost_weights")
 
@@ -61,6 +62,9 @@ class PlannerView:
 
     __hash__ = None  # type: ignore[assignment]  # holds arrays: not hashable
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "frame", GridFrame(self.observed.shape, self.resolution_m, self.origin_m))
+
     @property
     def shape(self) -> tuple[int, int]:
         return self.observed.shape  # type: ignore[return-value]
@@ -68,36 +72,20 @@ class PlannerView:
     @property
     def robot_cell(self) -> tuple[int, int]:
         """(row, col) of the cell holding the robot centre."""
-        return self.world_to_cell_index(self.pose.x_m, self.pose.y_m)
+        return self.frame.cell_of(self.pose.x_m, self.pose.y_m)
 
-    def world_to_cell_index(self, x_m: float, y_m: float) -> tuple[int, int]:
+    def cell_of(self, x_m: float, y_m: float) -> tuple[int, int]:
         """Integer (row, col) of the cell containing a world point (row 0 is the map's top)."""
-        h = self.shape[0]
-        col = int(np.floor((x_m - self.origin_m[0]) / self.resolution_m))
-        row = int(np.floor(h - (y_m - self.origin_m[1]) / self.resolution_m))
-        return row, col
+        return self.frame.cell_of(x_m, y_m)
 
-    def cell_centre_m(self, row: float, col: float) -> tuple[float, float]:
-        """World (x, y) in metres of the centre of cell (row, col)."""
-        h = self.shape[0]
-        return (self.origin_m[0] + (col + 0.5) * self.resolution_m, self.origin_m[1] + (h - row - 0.5) * self.resolution_m)
+    def cell_centre_m(self, row: float | np.ndarray, col: float | np.ndarray) -> tuple:
+        """World (x, y) in metres of the centre of cell (row, col) (arrays for array input)."""
+        return self.frame.cell_centre_m(row, col)
 
     def action_for(self, x_m: float, y_m: float) -> np.ndarray:
-        """The env action (float32 (2,) in [-1, 1]) that commands the goal (x_m, y_m): see ``goal_from_action``."""
-        h, w = self.shape
-        ax = 2.0 * (x_m - self.origin_m[0]) / (w * self.resolution_m) - 1.0
-        ay = 2.0 * (y_m - self.origin_m[1]) / (h * self.resolution_m) - 1.0
-        return np.clip(np.array([ax, ay], dtype=np.float32), -1.0, 1.0)
+        """The ``goal_normalised`` env action (float32 (2,) in [-1, 1]) that commands the goal (x_m, y_m)."""
+        return self.frame.normalised_from_world(x_m, y_m)
 
     def action_for_cell(self, row: float, col: float) -> np.ndarray:
-        """The env action that commands the centre of cell (row, col)."""
-        return self.action_for(*self.cell_centre_m(row, col))
-
-
-def goal_from_action(action: np.ndarray, shape: tuple[int, int], resolution_m: float, origin_m: tuple[float, float]) -> tuple[float, float]:
-    """Inverse of :meth:`PlannerView.action_for`: [-1, 1]^2 spans the map's extent, (-1, -1) = lower-left corner."""
-    h, w = shape
-    # the map's outer edges belong to no cell (cells are half-open): keep +-1 just inside the corner cells
-    x_cells = min(max((float(action[0]) + 1.0) * 0.5 * w, EDGE_INSET_CELLS), w - EDGE_INSET_CELLS)
-    y_cells = min(max((float(action[1]) + 1.0) * 0.5 * h, EDGE_INSET_CELLS), h - EDGE_INSET_CELLS)
-    return origin_m[0] + x_cells * resolution_m, origin_m[1] + y_cells * resolution_m
+        """The ``goal_normalised`` env action that commands the centre of cell (row, col)."""
+        return self.frame.normalised_from_cell(row, col)

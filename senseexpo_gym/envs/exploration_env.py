@@ -8,7 +8,7 @@ map -> observation, reward, metrics. The env composes the simulator core
 exposes that ground truth.
 
 Action: float32 (2,) in [-1, 1], a goal position; [-1, 1]^2 spans the map's extent,
-(-1, -1) = lower-left corner (see :func:`senseexpo_gym.core.planner_view.goal_from_action`).
+(-1, -1) = lower-left corner (see :meth:`senseexpo_gym.core.frame.GridFrame.world_from_normalised`).
 Sending the same goal again keeps the current path.
 
 Observation (a Dict of fixed shapes, images uint8 channel-first):
@@ -34,7 +34,7 @@ from gymnasium import spaces
 from senseexpo_gym.core.belief import BeliefMap, encode_window_into
 from senseexpo_gym.core.frontiers import FrontierTracker, reachable_frontier_exists
 from senseexpo_gym.core.grid import OccupancyGrid, Pose
-from senseexpo_gym.core.planner_view import PlannerView, goal_from_action
+from senseexpo_gym.core.planner_view import PlannerView
 from senseexpo_gym.envs.config import ExplorationConfig, make_config
 from senseexpo_gym.envs.map_source import MapSource
 from senseexpo_gym.envs.overview import BlockOverview
@@ -210,7 +210,7 @@ class ExplorationEnv(gym.Env):
         if np.any(np.abs(a) > 1.0 + ACTION_TOLERANCE):
             raise ActionError(f"action must lie in [-1, 1] (the map's extent), got {a.tolist()}")
         a = np.clip(a, -1.0, 1.0)
-        return goal_from_action(a, self.grid.shape, self.grid.resolution_m, self.grid.origin_m)
+        return self.grid.frame.world_from_normalised(a)
 
     def _robot_cell(self) -> tuple[int, int]:
         pose = self._body.pose
@@ -222,10 +222,7 @@ class ExplorationEnv(gym.Env):
         observed = encode_window_into(self._belief.observed, centre, np.empty((3, s, s), np.uint8))
         predicted = self._belief.predicted_window(centre, s, out=self._predicted_buffer)
         pose = self._body.pose
-        h, w = self.grid.shape
-        res = self.grid.resolution_m
-        x_norm = 2.0 * (pose.x_m - self.grid.origin_m[0]) / (w * res) - 1.0
-        y_norm = 2.0 * (pose.y_m - self.grid.origin_m[1]) / (h * res) - 1.0
+        x_norm, y_norm = self.grid.frame.normalised_from_world(pose.x_m, pose.y_m)
         return {
             "observed": observed,
             "predicted": cv2.convertScaleAbs(predicted, alpha=255.0)[None],

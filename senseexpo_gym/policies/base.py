@@ -223,7 +223,7 @@ def discs_mask(view: PlannerView, centres_m: Sequence[tuple[float, float]], radi
     blocked = np.zeros(view.shape, dtype=np.uint8)
     radius_cells = int(round(radius_m / view.resolution_m))
     for x_m, y_m in centres_m:
-        r, c = view.world_to_cell_index(x_m, y_m)
+        r, c = view.cell_of(x_m, y_m)
         cv2.circle(blocked, (c, r), radius_cells, 1, thickness=-1)
     return blocked.astype(bool)
 

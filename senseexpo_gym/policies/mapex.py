@@ -503,10 +503,16 @@ def _torch_module_with_dropout(predictor: Predictor) -> Any | None:
         return None
     for candidate in (predictor, *(getattr(predictor, a, None) for a in TORCH_MODULE_ATTRIBUTES)):
         if isinstance(candidate, torch.nn.Module) and any(
-            isinstance(m, torch.nn.modules.dropout._DropoutNd) and m.p > 0 for m in candidate.modules()
+            isinstance(m, dropout_layer_types(torch)) and m.p > 0 for m in candidate.modules()
         ):
             return candidate
     return None
+
+
+def dropout_layer_types(torch: Any) -> tuple[type, ...]:
+    """torch's public dropout layer classes (the ones MC-dropout samples)."""
+    nn = torch.nn
+    return (nn.Dropout, nn.Dropout1d, nn.Dropout2d, nn.Dropout3d, nn.AlphaDropout, nn.FeatureAlphaDropout)
 
 
 class _DropoutForcedOn:
@@ -515,7 +521,7 @@ class _DropoutForcedOn:
     def __init__(self, module: Any) -> None:
         import torch
 
-        self._layers = [m for m in module.modules() if isinstance(m, torch.nn.modules.dropout._DropoutNd)]
+        self._layers = [m for m in module.modules() if isinstance(m, dropout_layer_types(torch))]
         self._handles: list[Any] = []
 
     def __enter__(self) -> "_DropoutForcedOn":

@@ -169,15 +169,6 @@ def floor_name(path: Path) -> str:
     return path.name if path.is_dir() else path.stem
 
 
-def _action_for_cell(grid: OccupancyGrid, row: float, col: float) -> np.ndarray:
-    """The env action (normalised goal in [-1, 1]^2) that commands the centre of cell (row, col)."""
-    h, w = grid.shape
-    x_m, y_m = grid.cell_to_world(row + 0.5, col + 0.5)
-    ax = 2.0 * (x_m - grid.origin_m[0]) / (w * grid.resolution_m) - 1.0
-    ay = 2.0 * (y_m - grid.origin_m[1]) / (h * grid.resolution_m) - 1.0
-    return np.clip(np.array([ax, ay], dtype=np.float32), -1.0, 1.0)
-
-
 class FloorSimulator:
     """One floor's exploration env, reused across episodes (loading a floor is the slow part)."""
 
@@ -238,7 +229,7 @@ class FloorSimulator:
             return None
         members = regions.members_rc(int(rng.integers(regions.count)))
         row, col = members[int(rng.integers(len(members)))]  # a frontier cell itself: the centroid may lie in a wall
-        return _action_for_cell(grid, float(row), float(col))
+        return grid.frame.normalised_from_cell(float(row), float(col))
 
 
 def pack_samples(windows: np.ndarray, labels: np.ndarray) -> dict[str, np.ndarray]:

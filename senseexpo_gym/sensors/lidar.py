@@ -1,7 +1,7 @@
 """A simulated 2D lidar on a ground-truth occupancy grid: exact grid ray casting, optional range noise and dropout.
 
 Every non-FREE ground-truth cell (occupied or unknown) blocks beams, and so does everything
-off the map. The traversal is the exact 4-connected one of :mod:`senseexpo_gym.sensors._raycast`,
+off the map. The traversal is the exact 4-connected one of :mod:`senseexpo_gym.core.raycast`,
 so no beam passes through a one-cell-thick wall, diagonal walls included.
 """
 
@@ -9,16 +9,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple, Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
+from senseexpo_gym.core import raycast
 from senseexpo_gym.core.grid import OccupancyGrid, Pose
+from senseexpo_gym.core.scan import BeamCast, LidarScan
 from senseexpo_gym.errors import ConfigError
-from senseexpo_gym.sensors import _raycast
 
 if TYPE_CHECKING:
     from senseexpo_gym.core.belief import BeliefMap, BeliefUpdate
+
+__all__ = ["Lidar", "LidarConfig", "LidarScan", "beam_offsets_rad"]
 
 _TWO_PI = 2.0 * math.pi
 
@@ -70,49 +73,6 @@ def _check_real(name: str, value: object, low: float, high: float, *, low_open: 
         raise ConfigError(f"LidarConfig.{name} must be a finite number {bounds}, got {value!r}")
 
 
-class LidarScan(NamedTuple):
-    """One lidar scan (arrays of length ``num_beams``; treat them as read-only).
-
-    Attributes:
-        pose: the sensor pose the scan was taken from.
-        angles_rad: float64 beam angles in the world frame, wrapped to [-pi, pi).
-        ranges_m: float64 measured ranges: for a beam that hits, the distance to the boundary of the
-            first blocking cell plus noise, clipped to [0, max_range_m]; exactly ``max_range_m`` for
-            a beam that hits nothing within range and for a dropped beam.
-        hits: bool, True where the beam hit a blocking cell (or the map edge) within range and was
-            not dropped.
-        dropped: bool, True where the beam returned nothing (dropout); such a beam reports no hit,
-            ``max_range_m``, and adds nothing to a belief map.
-        directions: (num_beams, 2) float64 unit direction ``(d_row, d_col)`` of each beam in cell
-            coordinates (``(-sin, cos)`` of its angle); the belief update walks exactly these rays.
-        end_cells_rc: (num_beams, 2) int64 ground-truth cell each noise-free ray ended in: the
-            blocking cell it hit (possibly one cell off the map), else the cell it reached at max
-            range. The belief update walks each beam to this cell, so range noise never opens a wall.
-        max_range_m: the sensor's maximum range.
-        frame: ``(shape, resolution_m, origin_m)`` of the grid scanned, checked by belief maps.
-    """
-
-    pose: Pose
-    angles_rad: np.ndarray
-    ranges_m: np.ndarray
-    hits: np.ndarray
-    dropped: np.ndarray
-    directions: np.ndarray
-    end_cells_rc: np.ndarray
-    max_range_m: float
-    frame: tuple
-
-    @property
-    def num_beams(self) -> int:
-        return int(self.angles_rad.shape[0])
-
-    def end_points_m(self) -> np.ndarray:
-        """(num_beams, 2) world (x, y) of each beam's measured end point."""
-        x = self.pose.x_m + self.ranges_m * np.cos(self.angles_rad)
-        y = self.pose.y_m + self.ranges_m * np.sin(self.angles_rad)
-        return np.stack([x, y], axis=1)
-
-
 def beam_offsets_rad(config: LidarConfig) -> np.ndarray:
     """Beam angles relative to the heading, as documented on :class:`LidarConfig`."""
     n = config.num_beams
@@ -133,44 +93,31 @@ class Lidar:
             raise ConfigError(f"Lidar grid must be an OccupancyGrid, got {type(grid).__name__}")
         self.config = config
         self.grid = grid
-        self.frame = (grid.shape, grid.resolution_m, grid.origin_m)
-        self._blocking = _raycast.padded_blocking_mask(grid.cells)
-        self._max_t_cells = config.max_range_m / grid.resolution_m
+        self.frame = grid.frame
+        self._blocking = raycast.padded_blocking_mask(grid.cells)
         self._offsets_rad = beam_offsets_rad(config)
         self._offset_cos = np.cos(self._offsets_rad)
         self._offset_sin = np.sin(self._offsets_rad)
 
     def scan(self, pose: Pose | Sequence[float], rng: np.random.Generator) -> LidarScan:
         """Scan from ``pose`` (world metres, radians); noise and dropout draw from ``rng`` only."""
-        pose, row0, col0, noise, dropped = self._prepare(pose, rng)
-        angles, directions, ranges_m, hits, end_rc = self._outputs()
-        _raycast.cast_beams(
-            self._blocking, row0, col0, pose.heading_rad, self._offsets_rad, self._offset_cos, self._offset_sin,
-            self._max_t_cells, self.grid.resolution_m, self.config.max_range_m, dropped,
-            angles, directions, ranges_m, hits, end_rc,
-        )
-        return self._finish(pose, angles, ranges_m, hits, dropped, directions, end_rc, noise)
+        cast, noise = self._prepare(pose, rng)
+        cast.cast()
+        return self._finish(cast, noise)
 
     def scan_into(self, belief: "BeliefMap", pose: Pose | Sequence[float],
                   rng: np.random.Generator) -> tuple[LidarScan, "BeliefUpdate"]:
-        """Scan and integrate the scan into ``belief`` in one fused pass: the same scan and the same
-        update as ``belief.integrate_scan(pose, lidar.scan(pose, rng))``, about twice as fast."""
+        """Scan and integrate the scan into ``belief`` in one fused pass (:meth:`BeliefMap.cast_and_integrate`): the
+        same scan and the same update as ``belief.integrate_scan(pose, lidar.scan(pose, rng))``, about twice as fast."""
         if belief.frame != self.frame:
             raise ConfigError(f"belief map frame {belief.frame} differs from the lidar's grid frame {self.frame}")
-        pose, row0, col0, noise, dropped = self._prepare(pose, rng)
-        angles, directions, ranges_m, hits, end_rc = self._outputs()
-        observed, predicted, coverage, free_threshold, stats = belief._kernel_state()
-        _raycast.cast_and_mark_beams(
-            self._blocking, row0, col0, pose.heading_rad, self._offsets_rad, self._offset_cos, self._offset_sin,
-            self._max_t_cells, self.grid.resolution_m, self.config.max_range_m, dropped,
-            observed, predicted, coverage, free_threshold, stats, angles, directions, ranges_m, hits, end_rc,
-        )
-        update = belief._commit_kernel_stats(stats)
-        return self._finish(pose, angles, ranges_m, hits, dropped, directions, end_rc, noise), update
+        cast, noise = self._prepare(pose, rng)
+        update = belief.cast_and_integrate(cast)
+        return self._finish(cast, noise), update
 
     # ------------------------------------------------------------------ internals
-    def _prepare(self, pose: Pose | Sequence[float], rng: np.random.Generator):
-        """Validate inputs, convert the pose to cell coordinates and draw noise then dropout (fixed order)."""
+    def _prepare(self, pose: Pose | Sequence[float], rng: np.random.Generator) -> tuple[BeamCast, np.ndarray | None]:
+        """Validate inputs, draw noise then dropout (fixed order), and build the sweep to cast."""
         try:
             pose = Pose(*map(float, pose))
         except (TypeError, ValueError) as exc:
@@ -179,24 +126,22 @@ class Lidar:
             raise ConfigError(f"lidar pose must be finite, got {pose!r}")
         if not isinstance(rng, np.random.Generator):
             raise ConfigError(f"lidar rng must be a numpy.random.Generator, got {type(rng).__name__}")
-        row0, col0 = self.grid.world_to_cell(pose.x_m, pose.y_m)
+        row0, col0 = self.frame.world_to_cell(pose.x_m, pose.y_m)
         n = self.config.num_beams
         noise = rng.normal(0.0, self.config.range_noise_std_m, n) if self.config.range_noise_std_m > 0 else None
         if self.config.dropout_prob > 0:
             dropped = rng.random(n) < self.config.dropout_prob
         else:
             dropped = np.zeros(n, dtype=np.bool_)
-        return pose, row0, col0, noise, dropped
+        cast = BeamCast(self.frame, self._blocking, pose, row0, col0, self._offsets_rad, self._offset_cos, self._offset_sin,
+                        self.config.max_range_m, dropped)
+        return cast, noise
 
-    def _outputs(self) -> tuple[np.ndarray, ...]:
-        """Fresh kernel output buffers: angles, directions, ranges, hit flags, end cells."""
-        n = self.config.num_beams
-        return (np.empty(n, dtype=np.float64), np.empty((n, 2), dtype=np.float64), np.empty(n, dtype=np.float64),
-                np.empty(n, dtype=np.bool_), np.empty((n, 2), dtype=np.int64))
-
-    def _finish(self, pose, angles, ranges_m, hits, dropped, directions, end_rc, noise) -> LidarScan:
+    def _finish(self, cast: BeamCast, noise: np.ndarray | None) -> LidarScan:
         """Add range noise to the beams that hit, then package the scan."""
+        ranges_m = cast.ranges_m
         if noise is not None:
             noisy = np.clip(ranges_m + noise, 0.0, self.config.max_range_m)
-            np.copyto(ranges_m, noisy, where=hits)
-        return LidarScan(pose, angles, ranges_m, hits, dropped, directions, end_rc, self.config.max_range_m, self.frame)
+            np.copyto(ranges_m, noisy, where=cast.hits)
+        return LidarScan(cast.pose, cast.angles_rad, ranges_m, cast.hits, cast.dropped, cast.directions, cast.end_cells_rc,
+                         self.config.max_range_m, self.frame)
