@@ -42,10 +42,9 @@ from fractions import Fraction
 import cv2
 import numpy as np
 
+from senseexpo_gym.core.belief import PRED_FREE_BELOW, PRED_OBSTACLE_ABOVE, BeliefChange
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 
-PRED_FREE_BELOW = 0.10
-PRED_OBSTACLE_ABOVE = 0.90
 OCCUPIED_IOU_THRESHOLD = 0.5
 DEFAULT_WALL_MARGIN_CELLS = 2
 
@@ -122,6 +121,14 @@ class ExplorationMetrics:
         self._counts[:] = 0
         self._observed_seen[...] = observed != UNKNOWN
         self.update_window((0, self.shape[0], 0, self.shape[1]), observed, predicted)
+
+    def on_belief_change(self, change: BeliefChange) -> None:
+        """Belief subscriber: recount the changed cells (a scan: :meth:`update_observed`; a prediction: :meth:`update_window`)."""
+        belief = change.belief
+        if change.observed_changed:
+            self.update_observed(tuple(change.window), belief.observed, belief.predicted)
+        else:
+            self.update_window(tuple(change.window), belief.observed, belief.predicted)
 
     def update_window(self, window: tuple[int, int, int, int], observed: np.ndarray, predicted: np.ndarray) -> None:
         """Update the counters for every cell of the half-open window (r0, r1, c0, c1)."""

@@ -312,3 +312,46 @@ def test_belief_is_deterministic_with_a_seeded_rng(floors: list[OccupancyGrid]) 
     assert a.observed_cells == b.observed_cells
     assert not np.array_equal(a.observed, c.observed)  # dropout depends on the seed
     assert math.isclose(a.observed_coverage_cells / a.coverage_cells, b.observed_coverage_cells / b.coverage_cells)
+
+
+# ---------------------------------------------------------------------- the belief-change event
+class RecordingSubscriber:
+    def __init__(self) -> None:
+        self.changes: list[tuple[CellWindow, bool, np.ndarray]] = []
+
+    def on_belief_change(self, change) -> None:
+        self.changes.append((change.window, change.observed_changed, change.belief.observed.copy()))
+
+
+def test_every_scan_and_prediction_is_announced_once_with_its_window(floors):
+    grid = floors[0]
+    belief = BeliefMap.for_grid(grid)
+    first, second = RecordingSubscriber(), RecordingSubscriber()
+    belief.subscribe(first)
+    belief.subscribe(second)
+    lidar = Lidar(LidarConfig(num_beams=180), grid)
+    rng = np.random.default_rng(2)
+    expected = []
+    for pose in random_free_poses(grid, 4, rng):
+        before = belief.observed.copy()
+        _, update = lidar.scan_into(belief, pose, rng)
+        if not update.window.is_empty:
+            changed = np.argwhere(before != belief.observed)
+            r0, c0 = changed.min(axis=0)
+            r1, c1 = changed.max(axis=0) + 1
+            assert tuple(update.window) == (r0, r1, c0, c1)  # the window is tight around the changed cells
+            expected.append((update.window, True))
+        centre = grid.cell_of(pose.x_m, pose.y_m)
+        window = belief.fuse_prediction(centre, np.full((64, 64), 0.3, np.float32))
+        expected.append((window, False))
+    _, repeat = lidar.scan_into(belief, pose, rng)  # the same scan again observes nothing new: no announcement
+    assert repeat.window.is_empty
+    assert [(w, flag) for w, flag, _ in first.changes] == expected
+    assert [(w, flag) for w, flag, _ in second.changes] == expected
+    assert np.array_equal(first.changes[-2][2], belief.observed)  # subscribers see the belief after the change
+
+
+def test_a_subscriber_without_the_method_is_refused():
+    belief = BeliefMap((4, 4), 0.1)
+    with pytest.raises(ConfigError, match="on_belief_change"):
+        belief.subscribe(object())

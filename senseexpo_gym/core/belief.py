@@ -15,16 +15,20 @@ Two (H, W) layers in the ground-truth grid's frame:
   prediction covered, so a never-predicted cell (prior 0.5) is not mistaken for a cell the
   predictor called uncertain; ``prediction_count`` counts the fusions.
 
+Every change is announced once, as a :class:`BeliefChange`, to the subscribers
+(:meth:`BeliefMap.subscribe`: the env's cost map / navigator, frontier tracker, metrics and
+overview), so no caller hands windows around by hand.
+
 Counters kept incrementally (never a full-map pass per step): observed cells, observed
 coverage-region cells, and coverage-region cells that are *predicted free* (probability below
-``free_probability_threshold``, 0.10 as the paper's planning-map threshold; observed free cells
+``free_probability_threshold``, by default :data:`PRED_FREE_BELOW` = 0.10, the paper's threshold; observed free cells
 have probability 0 so they count).
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple, Sequence
+from typing import NamedTuple, Protocol, Sequence
 
 import numpy as np
 
@@ -36,8 +40,10 @@ from senseexpo_gym.errors import ConfigError, PredictorError
 
 #: Prior occupancy probability of a cell nothing is known about.
 PRIOR_PROBABILITY = 0.5
-#: Paper's planning-map threshold: probability below it counts as predicted free.
-DEFAULT_FREE_PROBABILITY_THRESHOLD = 0.10
+#: The paper's thresholds on a predicted occupancy probability p, used everywhere (belief counters, metrics,
+#: planners): p < PRED_FREE_BELOW is predicted free, p > PRED_OBSTACLE_ABOVE predicted obstacle, between them uncertain.
+PRED_FREE_BELOW = 0.10
+PRED_OBSTACLE_ABOVE = 0.90
 
 
 
@@ -72,12 +78,33 @@ def fuse_newest_prediction(predicted: np.ndarray, observed: np.ndarray, probabil
     np.copyto(predicted, probabilities, where=observed == UNKNOWN)
 
 
+class BeliefChange(NamedTuple):
+    """One change of the belief, as its subscribers receive it.
+
+    Attributes:
+        window: bounding window of every changed cell.
+        observed_changed: True after a scan (observed codes changed, and so did ``predicted`` on
+            those cells); False after a fused prediction (only ``predicted`` changed).
+        belief: the belief map, to read its (read-only) ``observed`` / ``predicted`` layers.
+    """
+
+    window: CellWindow
+    observed_changed: bool
+    belief: "BeliefMap"
+
+
+class BeliefSubscriber(Protocol):
+    """Anything that keeps its own state in step with the belief (cost map, frontiers, metrics, overview)."""
+
+    def on_belief_change(self, change: BeliefChange) -> None: ...
+
+
 class BeliefMap:
     """Observed and predicted layers of one episode, with incremental counters (see the module docstring)."""
 
     def __init__(self, shape: tuple[int, int], resolution_m: float, origin_m: tuple[float, float] = (0.0, 0.0),
                  coverage_mask: np.ndarray | None = None,
-                 free_probability_threshold: float = DEFAULT_FREE_PROBABILITY_THRESHOLD) -> None:
+                 free_probability_threshold: float = PRED_FREE_BELOW) -> None:
         try:
             h, w = (int(s) for s in shape)
         except (TypeError, ValueError) as exc:
@@ -121,11 +148,12 @@ class BeliefMap:
         self._was_predicted = np.empty((h, w), dtype=bool)
         self._was_predicted_view = self._was_predicted.view()
         self._was_predicted_view.setflags(write=False)
+        self._subscribers: list[BeliefSubscriber] = []
         self.reset()
 
     @classmethod
     def for_grid(cls, grid: OccupancyGrid, with_coverage: bool = True,
-                 free_probability_threshold: float = DEFAULT_FREE_PROBABILITY_THRESHOLD) -> "BeliefMap":
+                 free_probability_threshold: float = PRED_FREE_BELOW) -> "BeliefMap":
         """An empty belief in ``grid``'s frame, counting coverage over ``grid.coverage`` when asked."""
         return cls(grid.shape, grid.resolution_m, grid.origin_m, grid.coverage if with_coverage else None,
                    free_probability_threshold)
@@ -139,6 +167,17 @@ class BeliefMap:
         self.observed_cells = 0
         self.observed_coverage_cells = 0
         self.predicted_free_coverage_cells = self.coverage_cells if PRIOR_PROBABILITY < self.free_probability_threshold else 0
+
+    def subscribe(self, subscriber: BeliefSubscriber) -> None:
+        """Call ``subscriber.on_belief_change`` after every scan or prediction that changes a cell, in subscription order."""
+        if not callable(getattr(subscriber, "on_belief_change", None)):
+            raise ConfigError(f"a belief subscriber needs an on_belief_change(change) method, got {type(subscriber).__name__}")
+        self._subscribers.append(subscriber)
+
+    def _announce(self, window: CellWindow, observed_changed: bool) -> None:
+        change = BeliefChange(window, observed_changed, self)
+        for subscriber in self._subscribers:
+            subscriber.on_belief_change(change)
 
     # ------------------------------------------------------------------ frame
     def world_to_cell(self, x_m: float | np.ndarray, y_m: float | np.ndarray) -> tuple:
@@ -227,6 +266,7 @@ class BeliefMap:
         self.predicted_free_coverage_cells += pred_delta
         window = CellWindow(int(stats[raycast.STAT_ROW_MIN]), int(stats[raycast.STAT_ROW_MAX]) + 1,
                             int(stats[raycast.STAT_COL_MIN]), int(stats[raycast.STAT_COL_MAX]) + 1)
+        self._announce(window, observed_changed=True)
         return BeliefUpdate(window, new_observed, int(stats[raycast.STAT_NEW_FREE]),
                             int(stats[raycast.STAT_NEW_OCCUPIED]), new_coverage, pred_delta)
 
@@ -262,7 +302,7 @@ class BeliefMap:
 
     def fuse_prediction(self, center_rc: tuple[int, int], probabilities: np.ndarray) -> CellWindow:
         """Write a local (S, S) float32 occupancy prediction centred on ``center_rc`` into ``predicted``
-        with :func:`fuse_newest_prediction`; returns the on-map window written (observed cells unchanged)."""
+        with :func:`fuse_newest_prediction` and announce it; returns the on-map window written (observed cells unchanged)."""
         probabilities = _check_probabilities(probabilities)
         on_map, in_window = self.window_bounds(center_rc, probabilities.shape[0])
         if on_map.is_empty:
@@ -275,6 +315,7 @@ class BeliefMap:
         self._was_predicted[on_map.slices] = True
         self.prediction_count += 1
         self.predicted_free_coverage_cells += int(np.count_nonzero((target < thr) & coverage)) - before
+        self._announce(on_map, observed_changed=False)
         return on_map
 
 

@@ -13,12 +13,16 @@ within the navigator's start-escape radius.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from senseexpo_gym.core.grid import FREE, UNKNOWN, CellWindow, nearest_passable_cell
 from senseexpo_gym.errors import ConfigError, MapContentError
+
+if TYPE_CHECKING:
+    from senseexpo_gym.core.belief import BeliefChange
 
 #: A half-open rectangular map window ``(row0, row1, col0, col1)``, as ``ExplorationMetrics.update_window`` takes.
 
@@ -148,6 +152,11 @@ class FrontierTracker:
         self.mask = frontier_mask(observed)
         self.count = int(np.count_nonzero(self.mask))
         return self.count
+
+    def on_belief_change(self, change: "BeliefChange") -> None:
+        """Belief subscriber: recount the frontier around the cells a scan changed (predictions change no frontier)."""
+        if change.observed_changed:
+            self.update(change.belief.observed, change.window)
 
     def update(self, observed: np.ndarray, window: CellWindow | None) -> int:
         """Account for a change of ``observed`` inside ``window`` (``None`` = whole map); returns the new count."""

@@ -114,6 +114,8 @@ class ExplorationEnv(gym.Env):
         self._metrics.reset(self._belief.observed, self._belief.predicted)
         self._overview = BlockOverview(grid.shape, self.config.overview_cells)
         self._frontiers.reset(self._belief.observed)
+        for subscriber in (self._navigator, self._frontiers, self._metrics, self._overview):  # the cost map first
+            self._belief.subscribe(subscriber)
 
         self._step_count = 0
         self._path_length_m = 0.0
@@ -150,15 +152,8 @@ class ExplorationEnv(gym.Env):
 
     # ------------------------------------------------------------------ the pipeline
     def _sense(self) -> int:
-        """Scan from the current pose and fold it into the belief, cost map, frontiers and metrics."""
+        """Scan from the current pose into the belief (its subscribers: cost map, frontiers, metrics, overview)."""
         _, update = self._lidar.scan_into(self._belief, self._body.pose, self.np_random)
-        window = update.window
-        if not window.is_empty:
-            observed = self._belief.observed
-            self._navigator.note_belief_change(observed, tuple(window))  # cost map + path validity, before the policy looks
-            self._frontiers.update(observed, tuple(window))
-            self._metrics.update_observed(tuple(window), observed, self._belief.predicted)
-            self._overview.update(observed, self._belief.predicted, tuple(window))
         return update.newly_observed_coverage_cells
 
     def _predict(self) -> None:
@@ -168,10 +163,7 @@ class ExplorationEnv(gym.Env):
         if getattr(self.predictor, "needs_ground_truth", False):  # the benchmark-only oracle (predictors/oracle.py)
             self.predictor.set_truth_window(ground_truth_window(self.grid.cells, centre, self.config.window_cells))
         probabilities = self.predictor(self._window_buffer)
-        window = self._belief.fuse_prediction(centre, probabilities[0])
-        if not window.is_empty:
-            self._metrics.update_window(tuple(window), self._belief.observed, self._belief.predicted)
-            self._overview.update(self._belief.observed, self._belief.predicted, tuple(window))
+        self._belief.fuse_prediction(centre, probabilities[0])
 
     def _exploration_complete(self, goal_unreachable: bool) -> bool:
         """No frontier on the observed map, or (checked every few steps) none the robot can reach."""

@@ -13,6 +13,8 @@ import math
 import cv2
 import numpy as np
 
+from senseexpo_gym.core.belief import BeliefChange
+
 OBSERVED_GREY = np.array([255, 128, 0], np.uint8)  # by code FREE / UNKNOWN / OCCUPIED
 UNKNOWN_GREY = 128
 
@@ -28,6 +30,10 @@ class BlockOverview:
         self.used_px = (math.ceil(h / self.block_cells), math.ceil(w / self.block_cells))
         self._image = np.zeros((3, self.side_px, self.side_px), np.uint8)
         self._image[:2] = UNKNOWN_GREY
+
+    def on_belief_change(self, change: BeliefChange) -> None:
+        """Belief subscriber: redraw the blocks the change touched."""
+        self.update(change.belief.observed, change.belief.predicted, tuple(change.window))
 
     def update(self, observed: np.ndarray, predicted: np.ndarray, window: tuple[int, int, int, int] | None = None) -> None:
         """Recompute the pixels whose blocks intersect the cell window (r0, r1, c0, c1); None = all."""

@@ -64,10 +64,10 @@ from typing import Any, Callable
 import numba
 import numpy as np
 
+from senseexpo_gym.core.belief import PRED_FREE_BELOW, PRED_OBSTACLE_ABOVE
 from senseexpo_gym.core.frontiers import boundary_mask, frontier_mask
 from senseexpo_gym.core.grid import FREE, UNKNOWN
 from senseexpo_gym.core.planner_view import PlannerView
-from senseexpo_gym.metrics import PRED_FREE_BELOW, PRED_OBSTACLE_ABOVE
 from senseexpo_gym.policies.base import ExplorationPolicy, FrontierGoal, PolicyConfig, discs_mask, is_real, snap_goal_cell
 from senseexpo_gym.policies.path_costs import path_costs_to_m
 

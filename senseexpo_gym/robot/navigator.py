@@ -23,10 +23,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from senseexpo_gym.core.grid import Pose
+from senseexpo_gym.core.belief import BeliefChange
+from senseexpo_gym.core.grid import CellWindow, Pose
 from senseexpo_gym.errors import ActionError, ConfigError
 from senseexpo_gym.robot.body import RobotBody
-from senseexpo_gym.core.grid import CellWindow
 from senseexpo_gym.robot.costmap import InflatedCostMap
 from senseexpo_gym.robot.path_planner import DEFAULT_ESCAPE_WEIGHT, plan_path, shortcut_cells, smooth_path
 
@@ -168,6 +168,11 @@ class Navigator:
         return None if self._goal_xy is None else self._goal_xy.copy()
 
     # ------------------------------------------------------------------ the time step
+    def on_belief_change(self, change: BeliefChange) -> None:
+        """Belief subscriber: a scan changed the observed map, so update the cost map and the path's validity."""
+        if change.observed_changed:
+            self.note_belief_change(change.belief.observed, change.window)
+
     def note_belief_change(self, observed: np.ndarray, changed_window: CellWindow | None) -> None:
         """Fold a belief change into the cost map now and mark the path for replanning if it crossed it.
 
