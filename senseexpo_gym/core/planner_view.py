@@ -7,11 +7,20 @@ its arrays are read-only views of the env's own buffers (no copy per step).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
 from senseexpo_gym.core.frame import GridFrame
 from senseexpo_gym.core.grid import Pose
+
+
+class GoalEncoder(Protocol):
+    """How the env's action type encodes a goal (``senseexpo_gym.envs.action``): a cell or a world point -> an action."""
+
+    def action_for_cell(self, frame: GridFrame, row: float, col: float) -> np.ndarray: ...
+
+    def action_for_world(self, frame: GridFrame, x_m: float, y_m: float) -> np.ndarray: ...
 
 
 @dataclass(frozen=True, eq=False)
@@ -32,6 +41,8 @@ class PlannerView:
         was_predicted: (H, W) bool, True where a local prediction was ever fused (elsewhere an
             unobserved cell holds the 0.5 prior, not a prediction); None = not provided.
         prediction_count: how many local predictions were fused so far (changes when the prediction updates).
+        goal_encoder: the env's action type, which :meth:`action_for` / :meth:`action_for_cell` use;
+            None = the default ``goal_normalised`` action.
         frame: the :class:`GridFrame` of the maps (from their shape, ``resolution_m`` and ``origin_m``).
     """
 
@@ -46,6 +57,7 @@ class PlannerView:
     step: int = 0
     was_predicted: np.ndarray | None = None
     prediction_count: int = 0
+    goal_encoder: GoalEncoder | None = None
     frame: GridFrame = field(init=False, repr=False)
 
     _ARRAY_FIELDS = ("observed", "predicted", "cost_weights")
@@ -83,9 +95,13 @@ class PlannerView:
         return self.frame.cell_centre_m(row, col)
 
     def action_for(self, x_m: float, y_m: float) -> np.ndarray:
-        """The ``goal_normalised`` env action (float32 (2,) in [-1, 1]) that commands the goal (x_m, y_m)."""
-        return self.frame.normalised_from_world(x_m, y_m)
+        """The env action that commands the goal (x_m, y_m), in the env's action type (default: ``goal_normalised``)."""
+        if self.goal_encoder is None:
+            return self.frame.normalised_from_world(x_m, y_m)
+        return self.goal_encoder.action_for_world(self.frame, x_m, y_m)
 
     def action_for_cell(self, row: float, col: float) -> np.ndarray:
-        """The ``goal_normalised`` env action that commands the centre of cell (row, col)."""
-        return self.frame.normalised_from_cell(row, col)
+        """The env action that commands the centre of cell (row, col), in the env's action type."""
+        if self.goal_encoder is None:
+            return self.frame.normalised_from_cell(row, col)
+        return self.goal_encoder.action_for_cell(self.frame, row, col)

@@ -63,6 +63,12 @@ class ExplorationConfig:
             default; ``"unet-s"``, ``"smoothing"``, ``"none"``, ...), a checkpoint
             path, or a :class:`~senseexpo_gym.predictors.base.Predictor` instance.
         predict_every_steps: run the predictor every this many steps (1 = every step).
+        observation: the observation type, ``{"type": name, **options}``: ``"belief_windows"``
+            (default) or ``"observed_windows"`` (:mod:`senseexpo_gym.envs.observation`).
+    Action:
+        action: the action type, ``{"type": name, **options}``: ``"goal_normalised"`` (default,
+            a goal in [-1, 1]^2 over the map's extent) or ``"goal_cell"`` (the goal's (row, col))
+            (:mod:`senseexpo_gym.envs.action`).
     Reward:
         reward_per_m2: reward per square metre of newly observed coverage region.
         step_cost: constant subtracted every step.
@@ -94,6 +100,9 @@ class ExplorationConfig:
     overview_cells: int = 128
     predictor: Any = "senseexpo-s"
     predict_every_steps: int = 5
+    observation: dict = field(default_factory=lambda: {"type": "belief_windows"})
+
+    action: dict = field(default_factory=lambda: {"type": "goal_normalised"})
 
     reward_per_m2: float = 1.0
     step_cost: float = 0.0
@@ -138,6 +147,11 @@ class ExplorationConfig:
             raise bad("overview_cells", "must be an integer within [16, 1024]")
         if not (isinstance(self.predict_every_steps, int) and self.predict_every_steps >= 1):
             raise bad("predict_every_steps", "must be an integer >= 1")
+        from senseexpo_gym.envs.action import make_action_type
+        from senseexpo_gym.envs.observation import make_observation_type
+
+        make_observation_type(self.observation, self.window_cells, self.overview_cells)  # a bad type or option fails here
+        make_action_type(self.action)
         if not math.isfinite(self.reward_per_m2):
             raise bad("reward_per_m2", "must be finite")
         if not (math.isfinite(self.step_cost) and self.step_cost >= 0):

@@ -7,39 +7,34 @@ map -> observation, reward, metrics. The env composes the simulator core
 (``sensors/``, ``robot/``, ``core/``) and knows its ground truth; nothing it hands a policy
 exposes that ground truth.
 
-Action: float32 (2,) in [-1, 1], a goal position; [-1, 1]^2 spans the map's extent,
-(-1, -1) = lower-left corner (see :meth:`senseexpo_gym.core.frame.GridFrame.world_from_normalised`).
-Sending the same goal again keeps the current path.
-
-Observation (a Dict of fixed shapes, images uint8 channel-first):
-    ``observed``  (3, S, S): the local window around the robot, channels free / uncertain /
-                  obstacle (0 or 255), S = ``window_cells``.
-    ``predicted`` (1, S, S): fused predicted occupancy of the same window, 0-255 = p(occupied).
-    ``overview``  (3, G, G): the whole map shrunk to fit G = ``overview_cells`` (aspect kept,
-                  padded as unknown): observed map (free 255, unknown 128, wall 0),
-                  predicted occupancy, and the robot's position.
-    ``pose``      (4,) float32: x, y in the action's normalisation, cos and sin of the heading.
+Action and observation are chosen by config, each a small type owning its space and encoding
+(HighwayEnv's habit): ``action={"type": "goal_normalised"}`` (default; a goal in [-1, 1]^2 over
+the map's extent) or ``"goal_cell"`` (the goal's (row, col)), see :mod:`senseexpo_gym.envs.action`;
+``observation={"type": "belief_windows"}`` (default; observed and predicted local windows, the
+overview and the pose, a Dict of fixed shapes, images uint8 channel-first) or
+``"observed_windows"``, see :mod:`senseexpo_gym.envs.observation`. Sending the same goal again
+keeps the current path. Policies encode goals through ``PlannerView.action_for_cell``, which
+follows the env's action type.
 """
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
-import cv2
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
-from senseexpo_gym.core.belief import BeliefMap, encode_window_into
+from senseexpo_gym.core.belief import BeliefMap
 from senseexpo_gym.core.frontiers import FrontierTracker, reachable_frontier_exists
 from senseexpo_gym.core.grid import OccupancyGrid, Pose
 from senseexpo_gym.core.planner_view import PlannerView
+from senseexpo_gym.envs.action import make_action_type
 from senseexpo_gym.envs.config import ExplorationConfig, make_config
 from senseexpo_gym.envs.map_source import MapSource
+from senseexpo_gym.envs.observation import ObservationSource, make_observation_type
 from senseexpo_gym.envs.overview import BlockOverview
 from senseexpo_gym.envs.rendering import render_episode
-from senseexpo_gym.errors import ActionError, SenseExpoError
+from senseexpo_gym.errors import SenseExpoError
 from senseexpo_gym.metrics import ExplorationMetrics
 from senseexpo_gym.predictors.oracle import ground_truth_window
 from senseexpo_gym.predictors.registry import make_predictor
@@ -48,7 +43,6 @@ from senseexpo_gym.robot.costmap import InflatedCostMap
 from senseexpo_gym.robot.navigator import Navigator, NavigatorConfig
 from senseexpo_gym.sensors.lidar import Lidar
 
-ACTION_TOLERANCE = 1e-6
 
 
 class ExplorationEnv(gym.Env):
@@ -74,18 +68,12 @@ class ExplorationEnv(gym.Env):
         self.render_mode = render_mode
         self.predictor = make_predictor(self.config.predictor)
         self._maps = MapSource(self.config)
-        s, g = self.config.window_cells, self.config.overview_cells
-        self.observation_space = spaces.Dict(
-            {
-                "observed": spaces.Box(0, 255, (3, s, s), np.uint8),
-                "predicted": spaces.Box(0, 255, (1, s, s), np.uint8),
-                "overview": spaces.Box(0, 255, (3, g, g), np.uint8),
-                "pose": spaces.Box(-1.0, 1.0, (4,), np.float32),
-            }
-        )
-        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        s = self.config.window_cells
+        self.observation_type = make_observation_type(self.config.observation, s, self.config.overview_cells)
+        self.action_type = make_action_type(self.config.action)
+        self.observation_space = self.observation_type.space()
+        self.action_space = self.action_type.space()
         self._window_buffer = np.zeros((1, 3, s, s), np.float32)
-        self._predicted_buffer = np.zeros((s, s), np.float32)
         self._simulators: dict[str, tuple[Lidar, RobotBody]] = {}
         self.grid: OccupancyGrid | None = None
 
@@ -191,36 +179,14 @@ class ExplorationEnv(gym.Env):
                                 robot_radius_m=self.config.robot.radius_m)
 
     def _goal_from_action(self, action: Any) -> tuple[float, float]:
-        try:
-            a = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise ActionError(f"action must be a numeric array of shape (2,), got {action!r}") from exc
-        if a.shape != (2,):
-            raise ActionError(f"action must have shape (2,), got shape {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ActionError(f"action must be finite, got {a.tolist()}")
-        if np.any(np.abs(a) > 1.0 + ACTION_TOLERANCE):
-            raise ActionError(f"action must lie in [-1, 1] (the map's extent), got {a.tolist()}")
-        a = np.clip(a, -1.0, 1.0)
-        return self.grid.frame.world_from_normalised(a)
+        return self.action_type.goal_xy_m(action, self.grid.frame)
 
     def _robot_cell(self) -> tuple[int, int]:
         pose = self._body.pose
         return self.grid.cell_of(pose.x_m, pose.y_m)
 
     def _observation(self) -> dict[str, np.ndarray]:
-        centre = self._robot_cell()
-        s = self.config.window_cells
-        observed = encode_window_into(self._belief.observed, centre, np.empty((3, s, s), np.uint8))
-        predicted = self._belief.predicted_window(centre, s, out=self._predicted_buffer)
-        pose = self._body.pose
-        x_norm, y_norm = self.grid.frame.normalised_from_world(pose.x_m, pose.y_m)
-        return {
-            "observed": observed,
-            "predicted": cv2.convertScaleAbs(predicted, alpha=255.0)[None],
-            "overview": self._overview.image(self.grid.world_to_cell(pose.x_m, pose.y_m)),
-            "pose": np.clip(np.array([x_norm, y_norm, math.cos(pose.heading_rad), math.sin(pose.heading_rad)], np.float32), -1, 1),
-        }
+        return self.observation_type.observe(ObservationSource(self.grid, self._belief, self._body.pose, self._overview))
 
     def planner_view(self) -> PlannerView:
         """The read-only belief state planners may use (no ground truth, no copies)."""
@@ -236,6 +202,7 @@ class ExplorationEnv(gym.Env):
             step=self._step_count,
             was_predicted=self._belief.was_predicted,
             prediction_count=self._belief.prediction_count,
+            goal_encoder=self.action_type,
         )
 
     def _info(self, new_coverage_cells: int, exploration_complete: bool) -> dict[str, Any]:
