@@ -25,7 +25,9 @@ def _driver_goal(view, rng: np.random.Generator) -> np.ndarray:
 
 
 def bench_preset(preset: str, floor: str, steps: int, data_root: str, predictor: str = "smoothing", predict_every: int = 5) -> dict[str, float]:
+    from senseexpo_gym.core.belief import BeliefMap
     from senseexpo_gym.envs.exploration_env import ExplorationEnv
+    from senseexpo_gym.sensors.lidar import Lidar
 
     path = os.path.join(data_root, "kth", "grids", floor)
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -49,8 +51,10 @@ def bench_preset(preset: str, floor: str, steps: int, data_root: str, predictor:
             obs, info = env.reset(seed=t)
     elapsed = time.perf_counter() - start
 
-    lidar, belief = env._lidar, env._belief
-    pose = env._body.pose
+    # the baseline's own lidar and belief on the env's floor (public API only), scanned from the robot's last pose
+    grid = env.unwrapped.grid
+    lidar, belief = Lidar(env.config.lidar, grid), BeliefMap.for_grid(grid)
+    pose = info["planner_view"].pose
     scan_start = time.perf_counter()
     for _ in range(200):
         belief.reset()

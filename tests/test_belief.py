@@ -151,19 +151,19 @@ def test_predicted_free_counter_uses_the_threshold() -> None:
 
 
 # ---------------------------------------------------------------------- predictor window encoding
-def _reference_cut(layer: np.ndarray, center_rc: tuple[int, int], side: int, fill) -> np.ndarray:
-    """The side x side window of ``layer`` whose cell (side//2, side//2) is ``center_rc``, ``fill`` off the map."""
+def _reference_cut(layer: np.ndarray, centre_rc: tuple[int, int], side: int, fill) -> np.ndarray:
+    """The side x side window of ``layer`` whose cell (side//2, side//2) is ``centre_rc``, ``fill`` off the map."""
     h, w = layer.shape
-    rows = np.arange(side) + center_rc[0] - side // 2
-    cols = np.arange(side) + center_rc[1] - side // 2
+    rows = np.arange(side) + centre_rc[0] - side // 2
+    cols = np.arange(side) + centre_rc[1] - side // 2
     inside = ((rows >= 0) & (rows < h))[:, None] & ((cols >= 0) & (cols < w))[None, :]
     cut = layer[np.clip(rows, 0, h - 1)[:, None], np.clip(cols, 0, w - 1)[None, :]]
     return np.where(inside, cut, fill)
 
 
-def _reference_window(observed: np.ndarray, center_rc: tuple[int, int], side: int) -> np.ndarray:
+def _reference_window(observed: np.ndarray, centre_rc: tuple[int, int], side: int) -> np.ndarray:
     """Straightforward encoding: cut the window (UNKNOWN off the map), compare codes."""
-    window = _reference_cut(observed, center_rc, side, UNKNOWN)
+    window = _reference_cut(observed, centre_rc, side, UNKNOWN)
     return np.stack([window == FREE, window == UNKNOWN, window == OCCUPIED]).astype(np.float32)
 
 
@@ -204,7 +204,7 @@ def test_window_off_the_map_is_uncertain_and_bad_buffers_raise() -> None:
         belief.local_window_into((5, 5), np.zeros((2, 8, 8), dtype=np.float32))
     with pytest.raises(ConfigError, match="side_cells"):
         belief.local_window((5, 5), 0)
-    with pytest.raises(ConfigError, match="center_rc"):
+    with pytest.raises(ConfigError, match="centre_rc"):
         belief.local_window((5.5, 5), 8)
 
 

@@ -11,9 +11,13 @@ import pytest
 import torch
 
 from senseexpo_gym.errors import ConfigError, PredictorError
-from senseexpo_gym.predictors import calibration
-from senseexpo_gym.predictors.calibration import (
-    SHIPPED_TEMPERATURES,
+from senseexpo_gym.predictors.calibrated import SHIPPED_TEMPERATURES
+from senseexpo_gym.predictors.checkpoint import save_checkpoint
+from senseexpo_gym.predictors.nets import UNet
+from senseexpo_gym.predictors.registry import make_predictor, registered_predictors
+from senseexpo_gym.predictors.torch_predictor import TorchPredictor, export_onnx
+from senseexpo_gym.research import calibration
+from senseexpo_gym.research.calibration import (
     CalibrationAccumulator,
     band_fraction,
     calibration_metrics,
@@ -22,12 +26,8 @@ from senseexpo_gym.predictors.calibration import (
     negative_log_likelihood,
     reliability_diagram,
 )
-from senseexpo_gym.predictors.checkpoint import save_checkpoint
-from senseexpo_gym.predictors.cli import calibrate_main, eval_main
-from senseexpo_gym.predictors.dataset import generate_dataset, load_split_arrays, split_maps
-from senseexpo_gym.predictors.nets import UNet
-from senseexpo_gym.predictors.registry import make_predictor, registered_predictors
-from senseexpo_gym.predictors.torch_predictor import TorchPredictor, export_onnx
+from senseexpo_gym.research.cli import calibrate_main, eval_main
+from senseexpo_gym.research.dataset import generate_dataset, load_split_arrays, split_maps
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

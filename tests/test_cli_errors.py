@@ -19,8 +19,8 @@ from senseexpo_gym.cli_common import OneLineArgumentParser, fail, require_writab
 from senseexpo_gym.errors import ConfigError
 from senseexpo_gym.evaluation.cli import main as bench_main
 from senseexpo_gym.loaders import kth_xml_training_floors
-from senseexpo_gym.predictors.cli import calibrate_main, dataset_main, eval_main, train_main
-from senseexpo_gym.predictors.dataset import generate_dataset
+from senseexpo_gym.research.cli import calibrate_main, dataset_main, eval_main, train_main
+from senseexpo_gym.research.dataset import generate_dataset
 
 CLIS = {
     "senseexpo-bench": bench_main,

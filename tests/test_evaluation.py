@@ -277,7 +277,7 @@ def test_cli_gives_mapex_the_shipped_lama_unless_told_otherwise(tmp_path):
 # ---------------------------------------------------------------------- fingerprints and failures
 def test_a_retrained_checkpoint_invalidates_exactly_the_episodes_that_used_it(tmp_path):
     from senseexpo_gym.predictors.checkpoint import save_checkpoint
-    from senseexpo_gym.predictors.training import build_generator
+    from senseexpo_gym.research.training import build_generator
 
     import torch
 

@@ -13,9 +13,9 @@ from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN
 from senseexpo_gym.errors import ConfigError, MapFormatError
 from senseexpo_gym.loaders import list_collection
 from senseexpo_gym.predictors.base import Predictor
-from senseexpo_gym.predictors.cli import dataset_main, eval_main
-from senseexpo_gym.predictors.figures import global_figure_rows, observed_image, spread_indices
-from senseexpo_gym.predictors.global_maps import (
+from senseexpo_gym.research.cli import dataset_main, eval_main
+from senseexpo_gym.research.figures import global_figure_rows, observed_image, spread_indices
+from senseexpo_gym.research.global_maps import (
     GlobalSample,
     canvas_cells,
     evaluate_global_paradigms,

@@ -21,8 +21,8 @@ import torch
 
 from senseexpo_gym.evaluation.results import EvaluationResult
 from senseexpo_gym.loaders import kth_xml_training_floors
-from senseexpo_gym.predictors.dataset import generate_dataset
-from senseexpo_gym.predictors.training import resume_path
+from senseexpo_gym.research.dataset import generate_dataset
+from senseexpo_gym.research.training import resume_path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 KILLS = 3
@@ -99,7 +99,7 @@ def kill_dataset(data_root, tmp_path_factory):
 
 def test_a_training_run_killed_several_times_resumes_to_the_same_checkpoint(kill_dataset, tmp_path):
     def train(out: Path) -> list[str]:
-        return [sys.executable, "-m", "senseexpo_gym.predictors.cli", "--data", str(kill_dataset), "--out", str(out),
+        return [sys.executable, "-m", "senseexpo_gym.research.cli", "--data", str(kill_dataset), "--out", str(out),
                 "--arch", "unet-s", "--steps", "12", "--batch-size", "2", "--checkpoint-every", "1", "--val-data", str(kill_dataset),
                 "--val-every", "4", "--val-samples", "4", "--resnet-pl-weight", "0", "--no-progress"]
 

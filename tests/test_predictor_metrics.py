@@ -11,8 +11,8 @@ import torch
 from skimage.metrics import structural_similarity
 
 from senseexpo_gym.errors import ConfigError, MapNotFoundError, PredictorError
-from senseexpo_gym.predictors import metrics
-from senseexpo_gym.predictors.metrics import (
+from senseexpo_gym.research import image_metrics as metrics
+from senseexpo_gym.research.image_metrics import (
     LPIPS,
     FIDInceptionV3,
     alexnet_lpips_backbone,

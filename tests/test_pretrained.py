@@ -8,14 +8,14 @@ import pytest
 from senseexpo_gym.errors import PredictorError
 from senseexpo_gym.predictors import pretrained
 from senseexpo_gym.predictors.checkpoint import load_checkpoint
-from senseexpo_gym.predictors.dataset import (
+from senseexpo_gym.predictors.nets import count_parameters
+from senseexpo_gym.predictors.registry import make_predictor, registered_predictors
+from senseexpo_gym.research.dataset import (
     generate_dataset,
     load_split_arrays,
     split_maps,
 )
-from senseexpo_gym.predictors.metrics import psnr, ssim
-from senseexpo_gym.predictors.nets import count_parameters
-from senseexpo_gym.predictors.registry import make_predictor, registered_predictors
+from senseexpo_gym.research.image_metrics import psnr, ssim
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

@@ -7,12 +7,12 @@ import torch
 
 from senseexpo_gym.errors import MapNotFoundError, PredictorError
 from senseexpo_gym.loaders import kth_xml_training_floors
-from senseexpo_gym.predictors import training
 from senseexpo_gym.predictors.checkpoint import load_checkpoint
-from senseexpo_gym.predictors.dataset import generate_dataset
 from senseexpo_gym.predictors.nets import count_parameters
-from senseexpo_gym.predictors.resnet_pl import WEIGHTS_FILE, DilatedResNet50, ResNetPerceptualLoss, occupancy_to_image
-from senseexpo_gym.predictors.training import TrainConfig, resume_path, train
+from senseexpo_gym.research import training
+from senseexpo_gym.research.dataset import generate_dataset
+from senseexpo_gym.research.resnet_pl import WEIGHTS_FILE, DilatedResNet50, ResNetPerceptualLoss, occupancy_to_image
+from senseexpo_gym.research.training import TrainConfig, resume_path, train
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

@@ -10,10 +10,11 @@ import torch
 
 from senseexpo_gym.errors import ConfigError, PredictorError
 from senseexpo_gym.loaders import kth_xml_training_floors, list_collection
-from senseexpo_gym.predictors import training
 from senseexpo_gym.predictors.checkpoint import load_checkpoint, save_checkpoint
-from senseexpo_gym.predictors.cli import dataset_main, eval_main, train_main
-from senseexpo_gym.predictors.dataset import (
+from senseexpo_gym.predictors.registry import make_predictor
+from senseexpo_gym.research import training
+from senseexpo_gym.research.cli import dataset_main, eval_main, train_main
+from senseexpo_gym.research.dataset import (
     WindowDataset,
     floor_subset,
     generate_dataset,
@@ -23,8 +24,7 @@ from senseexpo_gym.predictors.dataset import (
     split_maps,
     unpack_samples,
 )
-from senseexpo_gym.predictors.registry import make_predictor
-from senseexpo_gym.predictors.training import (
+from senseexpo_gym.research.training import (
     TrainConfig,
     best_path,
     build_generator,

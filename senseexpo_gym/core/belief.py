@@ -271,22 +271,22 @@ class BeliefMap:
                             int(stats[raycast.STAT_NEW_OCCUPIED]), new_coverage, pred_delta)
 
     # ------------------------------------------------------------------ predictor windows
-    def window_bounds(self, center_rc: tuple[int, int], side_cells: int) -> tuple[CellWindow, CellWindow]:
-        """The square window of side ``side_cells`` around ``center_rc``; see :func:`window_bounds`."""
-        return window_bounds(self.shape, center_rc, side_cells)
+    def window_bounds(self, centre_rc: tuple[int, int], side_cells: int) -> tuple[CellWindow, CellWindow]:
+        """The square window of side ``side_cells`` around ``centre_rc``; see :func:`window_bounds`."""
+        return window_bounds(self.shape, centre_rc, side_cells)
 
-    def local_window(self, center_rc: tuple[int, int], side_cells: int = 256) -> np.ndarray:
+    def local_window(self, centre_rc: tuple[int, int], side_cells: int = 256) -> np.ndarray:
         """Predictor input (paper encoding): float32 (3, S, S) binary channels free / uncertain / obstacle
-        of the observed map around ``center_rc`` (see :func:`window_bounds`); off-map cells are uncertain."""
+        of the observed map around ``centre_rc`` (see :func:`window_bounds`); off-map cells are uncertain."""
         out = np.empty((3, _as_side(side_cells), _as_side(side_cells)), dtype=np.float32)
-        return self.local_window_into(center_rc, out)
+        return self.local_window_into(centre_rc, out)
 
-    def local_window_into(self, center_rc: tuple[int, int], out: np.ndarray) -> np.ndarray:
+    def local_window_into(self, centre_rc: tuple[int, int], out: np.ndarray) -> np.ndarray:
         """:meth:`local_window` written into a preallocated float32 (3, S, S) buffer; returns ``out``."""
-        return encode_window_into(self._observed, center_rc, out)
+        return encode_window_into(self._observed, centre_rc, out)
 
-    def predicted_window(self, center_rc: tuple[int, int], side_cells: int = 256, out: np.ndarray | None = None) -> np.ndarray:
-        """float32 (S, S) copy of ``predicted`` around ``center_rc`` (same window as :meth:`local_window`);
+    def predicted_window(self, centre_rc: tuple[int, int], side_cells: int = 256, out: np.ndarray | None = None) -> np.ndarray:
+        """float32 (S, S) copy of ``predicted`` around ``centre_rc`` (same window as :meth:`local_window`);
         off-map cells hold the prior 0.5. Writes into ``out`` when given."""
         s = _as_side(side_cells)
         if out is None:
@@ -294,17 +294,17 @@ class BeliefMap:
         elif not (isinstance(out, np.ndarray) and out.dtype == np.float32 and out.shape == (s, s)):
             raise ConfigError(f"predicted window buffer must be a float32 ({s}, {s}) array, got "
                               f"{getattr(out, 'dtype', type(out).__name__)} {getattr(out, 'shape', '')}")
-        on_map, in_window = self.window_bounds(center_rc, s)
+        on_map, in_window = self.window_bounds(centre_rc, s)
         out.fill(PRIOR_PROBABILITY)
         if not on_map.is_empty:
             out[in_window.slices] = self._predicted[on_map.slices]
         return out
 
-    def fuse_prediction(self, center_rc: tuple[int, int], probabilities: np.ndarray) -> CellWindow:
-        """Write a local (S, S) float32 occupancy prediction centred on ``center_rc`` into ``predicted``
+    def fuse_prediction(self, centre_rc: tuple[int, int], probabilities: np.ndarray) -> CellWindow:
+        """Write a local (S, S) float32 occupancy prediction centred on ``centre_rc`` into ``predicted``
         with :func:`fuse_newest_prediction` and announce it; returns the on-map window written (observed cells unchanged)."""
         probabilities = _check_probabilities(probabilities)
-        on_map, in_window = self.window_bounds(center_rc, probabilities.shape[0])
+        on_map, in_window = self.window_bounds(centre_rc, probabilities.shape[0])
         if on_map.is_empty:
             return EMPTY_WINDOW
         target = self._predicted[on_map.slices]
@@ -319,13 +319,13 @@ class BeliefMap:
         return on_map
 
 
-def _as_cell(center_rc: tuple[int, int]) -> tuple[int, int]:
+def _as_cell(centre_rc: tuple[int, int]) -> tuple[int, int]:
     try:
-        r, c = center_rc
+        r, c = centre_rc
         if isinstance(r, (bool, np.bool_)) or isinstance(c, (bool, np.bool_)) or int(r) != r or int(c) != c:
             raise ValueError
     except (TypeError, ValueError) as exc:
-        raise ConfigError(f"center_rc must be an integer (row, col) cell, got {center_rc!r}") from exc
+        raise ConfigError(f"centre_rc must be an integer (row, col) cell, got {centre_rc!r}") from exc
     return int(r), int(c)
 
 
@@ -349,13 +349,13 @@ def _check_probabilities(probabilities: np.ndarray) -> np.ndarray:
     return probabilities
 
 
-def window_bounds(shape: tuple[int, int], center_rc: tuple[int, int], side_cells: int) -> tuple[CellWindow, CellWindow]:
-    """The square window of side ``side_cells`` whose cell ``(S//2, S//2)`` is ``center_rc``, on a map of ``shape``.
+def window_bounds(shape: tuple[int, int], centre_rc: tuple[int, int], side_cells: int) -> tuple[CellWindow, CellWindow]:
+    """The square window of side ``side_cells`` whose cell ``(S//2, S//2)`` is ``centre_rc``, on a map of ``shape``.
 
     Returns ``(on_map, in_window)``: the on-map part in map cells and the same part in
     window coordinates (both empty when the window lies entirely off the map).
     """
-    r, c = _as_cell(center_rc)
+    r, c = _as_cell(centre_rc)
     s = _as_side(side_cells)
     top, left = r - s // 2, c - s // 2
     h, w = shape
@@ -366,9 +366,9 @@ def window_bounds(shape: tuple[int, int], center_rc: tuple[int, int], side_cells
     return CellWindow(r0, r1, c0, c1), CellWindow(r0 - top, r1 - top, c0 - left, c1 - left)
 
 
-def encode_window_into(observed: np.ndarray, center_rc: tuple[int, int], out: np.ndarray) -> np.ndarray:
+def encode_window_into(observed: np.ndarray, centre_rc: tuple[int, int], out: np.ndarray) -> np.ndarray:
     """The one predictor-input encoder: one-hot free / uncertain / obstacle channels of the (S, S) window of
-    ``observed`` (uint8 codes) around ``center_rc``, written into ``out`` (3, S, S); off-map cells are uncertain.
+    ``observed`` (uint8 codes) around ``centre_rc``, written into ``out`` (3, S, S); off-map cells are uncertain.
 
     ``out`` is float32 (channels 0.0 / 1.0, the predictor input) or uint8 (0 / 255, the env's image observation).
     """
@@ -378,7 +378,7 @@ def encode_window_into(observed: np.ndarray, center_rc: tuple[int, int], out: np
                           f"{getattr(out, 'dtype', type(out).__name__)} {getattr(out, 'shape', '')}")
     on = 255 if out.dtype == np.uint8 else 1
     s = out.shape[1]
-    on_map, in_window = window_bounds(observed.shape, center_rc, s)
+    on_map, in_window = window_bounds(observed.shape, centre_rc, s)
     if on_map.is_empty or (in_window.r1 - in_window.r0, in_window.c1 - in_window.c0) != (s, s):  # partly off the map
         out[0] = 0
         out[1] = on

@@ -63,7 +63,7 @@ def checkpoint_files(spec: Any) -> list[Path]:
     Non-file predictors (``none``, ``smoothing``, ``oracle``, instances, entry points) load none:
     the code identity covers them.
     """
-    from senseexpo_gym.predictors.calibration import CALIBRATED_SUFFIX
+    from senseexpo_gym.predictors.calibrated import CALIBRATED_SUFFIX
     from senseexpo_gym.predictors.pretrained import PRETRAINED, pretrained_checkpoint_path
     from senseexpo_gym.predictors.registry import CHECKPOINT_SUFFIXES
 

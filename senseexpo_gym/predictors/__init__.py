@@ -1,4 +1,8 @@
-"""Map predictors: the ``Predictor`` interface, non-learned defaults, learned networks, the registry."""
+"""Map predictors as the env runs them: the ``Predictor`` interface, non-learned defaults, learned networks, the registry.
+
+Tools that make and judge predictors (datasets, training, metrics, calibration fitting, CLIs) live in
+:mod:`senseexpo_gym.research`, which this package never imports.
+"""
 
 from senseexpo_gym.predictors.base import Predictor, check_prediction
 from senseexpo_gym.predictors.heuristic import SmoothingPredictor, UniformPredictor

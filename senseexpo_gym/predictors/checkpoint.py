@@ -10,7 +10,8 @@ it loads with ``torch.load(weights_only=True)`` -- no pickled classes, no code e
 An optional ``extra["temperature"]`` (a float > 0) is the sigmoid temperature a
 :class:`~senseexpo_gym.predictors.torch_predictor.TorchPredictor` built from the file applies
 to the logits (``sigmoid(logits / T)``; absent = 1, the network's own probabilities); see
-:func:`checkpoint_temperature` and :mod:`senseexpo_gym.predictors.calibration`.
+:func:`checkpoint_temperature`, :mod:`senseexpo_gym.predictors.calibrated` and
+:mod:`senseexpo_gym.research.calibration` (which fits it).
 """
 
 from __future__ import annotations

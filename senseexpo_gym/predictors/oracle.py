@@ -22,17 +22,17 @@ from senseexpo_gym.predictors.base import Predictor
 ORACLE_NAME = "oracle"
 
 
-def ground_truth_window(cells: np.ndarray, center_rc: tuple[int, int], side_cells: int, out: np.ndarray | None = None) -> np.ndarray:
-    """The (S, S) ground-truth occupancy around ``center_rc``: 1 where not FREE or off the map, else 0.
+def ground_truth_window(cells: np.ndarray, centre_rc: tuple[int, int], side_cells: int, out: np.ndarray | None = None) -> np.ndarray:
+    """The (S, S) ground-truth occupancy around ``centre_rc``: 1 where not FREE or off the map, else 0.
 
     The same window as the predictor input, and the label the shipped predictors were trained
-    on (``predictors/dataset.py`` writes its labels with it). Writes into ``out`` (float32, or
+    on (``research/dataset.py`` writes its labels with it). Writes into ``out`` (float32, or
     uint8 for dataset labels) when given, else returns a new float32 array.
     """
     if out is None:
         out = np.empty((side_cells, side_cells), dtype=np.float32)
     out.fill(1)
-    on_map, in_window = window_bounds(cells.shape, center_rc, side_cells)
+    on_map, in_window = window_bounds(cells.shape, centre_rc, side_cells)
     if not on_map.is_empty:
         out[in_window.slices] = cells[on_map.slices] != FREE
     return out

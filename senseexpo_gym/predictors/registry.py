@@ -30,8 +30,8 @@ _BUILTIN: dict[str, Callable[[], Predictor]] = {
 
 
 def _load_calibrated(name: str) -> Predictor:
-    """A shipped checkpoint with the temperature fitted on kth-val (``senseexpo_gym.predictors.calibration``)."""
-    from senseexpo_gym.predictors.calibration import load_calibrated
+    """A shipped checkpoint with the temperature fitted on kth-val (``senseexpo_gym.predictors.calibrated``)."""
+    from senseexpo_gym.predictors.calibrated import load_calibrated
 
     return load_calibrated(name)
 

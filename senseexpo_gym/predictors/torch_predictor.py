@@ -5,7 +5,8 @@
 * Temperature: the networks' ``forward`` returns logits ``z``; a predictor with
   ``temperature=T`` returns ``sigmoid(z / T)`` (``T = 1``: the network's own probabilities).
   ``T`` comes from the constructor, else from the checkpoint's ``extra["temperature"]``, else 1;
-  :mod:`senseexpo_gym.predictors.calibration` fits it (temperature scaling).
+  :mod:`senseexpo_gym.research.calibration` fits it (temperature scaling) and
+  :mod:`senseexpo_gym.predictors.calibrated` holds the fitted temperatures of the shipped checkpoints.
 * :func:`export_onnx` writes the network's *probabilities* graph (with the temperature divided
   into the logits inside the graph) to an ONNX file (optional
   packages ``onnx`` + ``onnxscript``), and :class:`OnnxRuntimePredictor` runs such a file

@@ -32,10 +32,9 @@ set, with a bounded 1-D optimiser on ``log T``. Dividing every logit by one posi
 keeps each cell's side of 0.5 (and the ranking of cells), so it cannot change which cells are
 called more likely occupied than free; it only moves how many cross 0.10 / 0.90.
 
-The shipped temperatures (:data:`SHIPPED_TEMPERATURES`) were fitted on ``kth-val-1024``, the
-seed-3 KTH *training-floor* validation set (its first 256 windows are the model card's
-``kth-val``); the names ``"senseexpo-s-calibrated"``, ``"unet-s-calibrated"``,
-``"lama-s-calibrated"`` load the shipped checkpoints with them (:func:`load_calibrated`).
+The shipped temperatures this fitted (``kth-val-1024``, the seed-3 KTH *training-floor*
+validation set) and the calibrated predictors that use them at run time live in the runtime
+package: :mod:`senseexpo_gym.predictors.calibrated`.
 """
 
 from __future__ import annotations
@@ -62,21 +61,6 @@ PROB_EPS = 1e-7
 UNCERTAIN_CHANNEL = 1
 #: Search interval of :func:`fit_temperature`.
 TEMPERATURE_BOUNDS = (0.02, 100.0)
-
-#: Temperatures fitted by ``senseexpo-calibrate`` (:func:`fit_predictor_temperature`) on the
-#: unobserved cells of ``kth-val-1024`` (``senseexpo-dataset --split train --samples 1024 --seed 3``:
-#: KTH XML training floors, never the test floors) for the shipped checkpoints.
-#: Fitted values 3.78164, 2.81899, 15.6075 (logit-space NLL 1.0019 -> 0.4568, 0.7655 -> 0.4575,
-#: 4.0595 -> 0.4702 nats over 55.1M cells), rounded to 4 significant digits.
-SHIPPED_TEMPERATURES: dict[str, float] = {
-    "senseexpo-s": 3.782,
-    "unet-s": 2.819,
-    "lama-s": 15.61,
-}
-#: Where the shipped temperatures come from (stored with the calibrated predictors' metadata).
-SHIPPED_TEMPERATURES_SOURCE = "kth-val-1024 (senseexpo-dataset --split train --samples 1024 --seed 3), unobserved cells, NLL"
-#: Registered name of a calibrated shipped model -> the shipped model it calibrates.
-CALIBRATED_SUFFIX = "-calibrated"
 
 
 # --------------------------------------------------------------------------- scores
@@ -280,7 +264,7 @@ def fit_temperature(logits: object, labels: object, bounds: tuple[float, float] 
 
 def _dataset_chunks(data_dir: str | os.PathLike, limit: int | None, chunk_samples: int) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """(windows, labels) float32 chunks of a local-window dataset folder, unpacked ``chunk_samples`` at a time."""
-    from senseexpo_gym.predictors.dataset import WindowDataset, unpack_samples
+    from senseexpo_gym.research.dataset import WindowDataset, unpack_samples
 
     dataset = WindowDataset(data_dir)
     n = len(dataset) if limit is None else min(int(limit), len(dataset))
@@ -308,38 +292,11 @@ def fit_predictor_temperature(predictor: Any, data_dir: str | os.PathLike, limit
     return fit_temperature(np.concatenate(logits), np.concatenate(labels))
 
 
-# --------------------------------------------------------------------------- shipped calibrated models
-
-
-def shipped_temperature(name: str) -> float:
-    """The temperature fitted for the shipped checkpoint ``name`` (``"senseexpo-s"``, ``"unet-s"``, ``"lama-s"``)."""
-    if name not in SHIPPED_TEMPERATURES:
-        raise PredictorError(f"no fitted temperature for {name!r}; calibrated: {sorted(SHIPPED_TEMPERATURES)}")
-    return SHIPPED_TEMPERATURES[name]
-
-
-def calibrated_names() -> list[str]:
-    """The registered names of the calibrated shipped models (``"<name>-calibrated"``)."""
-    return [name + CALIBRATED_SUFFIX for name in SHIPPED_TEMPERATURES]
-
-
-def load_calibrated(name: str, device: str = "cpu") -> Any:
-    """The shipped predictor ``name`` (or ``"<name>-calibrated"``) with its fitted temperature, named ``"<name>-calibrated"``."""
-    from senseexpo_gym.predictors.pretrained import PRETRAINED, pretrained_checkpoint_path
-    from senseexpo_gym.predictors.torch_predictor import TorchPredictor
-
-    base = name[: -len(CALIBRATED_SUFFIX)] if name.endswith(CALIBRATED_SUFFIX) else name
-    temperature = shipped_temperature(base)
-    _, arch = PRETRAINED[base]
-    return TorchPredictor.from_checkpoint(pretrained_checkpoint_path(base), device=device, name=base + CALIBRATED_SUFFIX,
-                                          expected_arch=arch, temperature=temperature)
-
-
 # --------------------------------------------------------------------------- evaluation + figure
 
 
 def _image_scores(probabilities: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    from senseexpo_gym.predictors.metrics import psnr, ssim
+    from senseexpo_gym.research.image_metrics import psnr, ssim
 
     return psnr(probabilities, labels, reduction="none"), ssim(probabilities, labels, reduction="none")
 

@@ -69,7 +69,7 @@ def spread_indices(n: int, k: int) -> list[int]:
 
 def window_figure_rows(specs: Sequence[str], data_dir: str | os.PathLike, samples: int = 4) -> list[dict[str, np.ndarray]]:
     """Figure rows for a local-window dataset: input, ground truth, each predictor's probabilities."""
-    from senseexpo_gym.predictors.dataset import WindowDataset, unpack_samples
+    from senseexpo_gym.research.dataset import WindowDataset, unpack_samples
     from senseexpo_gym.predictors.registry import make_predictor
 
     dataset = WindowDataset(data_dir)
@@ -84,7 +84,7 @@ def window_figure_rows(specs: Sequence[str], data_dir: str | os.PathLike, sample
 
 def global_figure_rows(specs: Sequence[str], data_dir: str | os.PathLike, paradigms: Sequence[str], samples: int = 4) -> list[dict[str, np.ndarray]]:
     """Figure rows for a whole-map dataset: observed map, ground truth, each predictor under each paradigm."""
-    from senseexpo_gym.predictors.global_maps import load_global_dataset, predict_whole_map, predictor_window_cells
+    from senseexpo_gym.research.global_maps import load_global_dataset, predict_whole_map, predictor_window_cells
     from senseexpo_gym.predictors.registry import make_predictor
 
     all_samples = load_global_dataset(data_dir)

@@ -40,7 +40,7 @@ from senseexpo_gym.core.belief import encode_window_into, fuse_newest_prediction
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN
 from senseexpo_gym.errors import ConfigError, MapFormatError
 from senseexpo_gym.predictors.base import Predictor
-from senseexpo_gym.predictors.dataset import (
+from senseexpo_gym.research.dataset import (
     MANIFEST_NAME,
     RESOLUTION_M,
     DriverConfig,
@@ -50,7 +50,7 @@ from senseexpo_gym.predictors.dataset import (
     read_manifest,
     require_int_at_least,
 )
-from senseexpo_gym.predictors.metrics import psnr, ssim
+from senseexpo_gym.research.image_metrics import psnr, ssim
 
 GLOBAL_DATASET_FORMAT = "senseexpo_gym.global_map_dataset"
 GLOBAL_DATASET_FORMAT_VERSION = 1
@@ -119,7 +119,7 @@ def generate_global_dataset(
         except (ValueError, FileNotFoundError) as exc:
             unusable[str(path)] = str(exc)
             continue
-        label = (simulator.env.grid.cells != FREE).astype(np.uint8)
+        label = (simulator.grid.cells != FREE).astype(np.uint8)
         for _ in range(episodes_per_map):
             stop_step, episode_seed = int(rng.integers(low, high + 1)), int(rng.integers(2**31))
             poses = []

@@ -26,7 +26,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from senseexpo_gym.errors import PredictorError
-from senseexpo_gym.predictors.metrics import load_matching_state, read_state_dict, find_weights_file
+from senseexpo_gym.research.image_metrics import load_matching_state, read_state_dict, find_weights_file
 
 WEIGHTS_FILE = "ade20k_resnet50dilated_encoder.pth"
 IMAGENET_MEAN = (0.485, 0.456, 0.406)

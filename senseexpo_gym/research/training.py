@@ -8,7 +8,7 @@
   **masked to the uncertain part of the window** (the mask is average-pooled to the
   discriminator's patch grid and the BCE is averaged with it as weights).
 * ``L_ResNetPL``: LaMa's perceptual loss on a frozen ADE20k dilated ResNet50
-  (:mod:`senseexpo_gym.predictors.resnet_pl`), whose weights are read from
+  (:mod:`senseexpo_gym.research.resnet_pl`), whose weights are read from
   ``$SENSEEXPO_WEIGHTS/ade20k_resnet50dilated_encoder.pth`` (or torch hub's cache). When the
   file is absent, training runs without the term, warns once, and records ``resnet_pl: False``
   and the reason in the checkpoint; a run resumes only with the same choice.
@@ -56,8 +56,6 @@ from senseexpo_gym.atomic import atomic_write, remove_stale_temp_files
 from senseexpo_gym.errors import ConfigError, MapNotFoundError, PredictorError
 from senseexpo_gym.predictors.base import UNCERTAIN_CHANNEL
 from senseexpo_gym.predictors.checkpoint import load_weights_into, save_checkpoint
-from senseexpo_gym.predictors.dataset import WindowDataset, load_split_arrays, refuse_test_floors
-from senseexpo_gym.predictors.metrics import psnr, ssim
 from senseexpo_gym.predictors.nets import (
     DiscriminatorConfig,
     LamaConfig,
@@ -68,7 +66,9 @@ from senseexpo_gym.predictors.nets import (
     build_network,
     count_parameters,
 )
-from senseexpo_gym.predictors.resnet_pl import ResNetPerceptualLoss
+from senseexpo_gym.research.dataset import WindowDataset, load_split_arrays, refuse_test_floors
+from senseexpo_gym.research.image_metrics import psnr, ssim
+from senseexpo_gym.research.resnet_pl import ResNetPerceptualLoss
 
 log = logging.getLogger(__name__)
 

@@ -2,10 +2,14 @@
 
 Following the paper (Sec. Model Training, after the KTH collection procedure): a robot is driven
 through real floors from random start poses by a simple exploring driver (it keeps heading to
-a randomly chosen frontier region's centroid) and, at random time steps, one sample is recorded:
+a random cell of a randomly chosen frontier region) and, at random time steps, one sample is
+recorded. The driver (:class:`FrontierSampleDriver`) is an ordinary policy: it reads only the
+env's ``info["planner_view"]`` and answers with goal actions; the labels are cut from the env's
+public ground truth ``grid``.
 
 * ``window``: the (3, S, S) binary observed window around the robot (free / uncertain /
-  obstacle, as :meth:`BeliefMap.local_window_into` encodes it; 0.1 m cells);
+  obstacle, as :func:`~senseexpo_gym.core.belief.encode_window_into` encodes the predictor
+  input; 0.1 m cells);
 * ``label``: the (S, S) ground-truth occupancy of the same window, 1 = not free (wall,
   unknown or off the map), 0 = free.
 
@@ -26,7 +30,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,8 +38,10 @@ from typing import Any
 import numpy as np
 
 from senseexpo_gym.atomic import atomic_write, atomic_write_bytes
+from senseexpo_gym.core.belief import encode_window_into
 from senseexpo_gym.core.frontiers import frontier_regions
 from senseexpo_gym.core.grid import OccupancyGrid
+from senseexpo_gym.core.planner_view import PlannerView
 from senseexpo_gym.errors import ConfigError, MapFormatError, MapNotFoundError, SenseExpoError
 from senseexpo_gym.predictors.oracle import ground_truth_window
 
@@ -169,67 +175,108 @@ def floor_name(path: Path) -> str:
     return path.name if path.is_dir() else path.stem
 
 
+class FrontierSampleDriver:
+    """The exploring driver as an ordinary policy: reads only ``info["planner_view"]`` and answers with a goal action.
+
+    It keeps heading to one randomly chosen cell of a random frontier region of the observed
+    map, and draws a new one when the goal was reached, reported unreachable, or held for
+    ``goal_patience_steps`` steps. Its random generator is the one the sample recorder draws
+    from, so one seed fixes both the trajectory and which steps are recorded.
+    """
+
+    def __init__(self, config: DriverConfig) -> None:
+        self.config = config
+        self.rng = np.random.default_rng(0)  # replaced by the episode's generator at every reset()
+        self.action: np.ndarray | None = None
+        self.steps_on_goal = 0
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Forget the goal of the last episode and draw the next goals from ``rng``."""
+        self.rng = rng
+        self.action = None
+        self.steps_on_goal = 0
+
+    def act(self, info: Mapping[str, Any]) -> np.ndarray | None:
+        """The env action for this step (``info`` of the last reset or step), or None when no frontier is left."""
+        view: PlannerView = info["planner_view"]
+        goal_done = info["goal_reached"] or info["goal_unreachable"] or self.steps_on_goal >= self.config.goal_patience_steps
+        if self.action is None or goal_done:
+            self.action = self.frontier_goal(view)
+            self.steps_on_goal = 0
+            if self.action is None:
+                return None
+        self.steps_on_goal += 1
+        return self.action
+
+    def frontier_goal(self, view: PlannerView) -> np.ndarray | None:
+        """The action for a random cell of a random frontier region of the observed map (None when there is none)."""
+        regions = frontier_regions(view.observed, min_size_cells=self.config.min_frontier_cells)
+        if regions.count == 0:
+            return None
+        members = regions.members_rc(int(self.rng.integers(regions.count)))
+        row, col = members[int(self.rng.integers(len(members)))]  # a frontier cell itself: the centroid may lie in a wall
+        return view.action_for_cell(float(row), float(col))
+
+
 class FloorSimulator:
-    """One floor's exploration env, reused across episodes (loading a floor is the slow part)."""
+    """One floor's exploration env, reused across episodes (loading a floor is the slow part), driven by a :class:`FrontierSampleDriver`.
+
+    The driver sees only the planner view; the labels come from the env's public ground truth
+    (``env.unwrapped.grid``), which the driver never reads.
+    """
 
     def __init__(self, path: Path, window_cells: int, driver: DriverConfig) -> None:
         from senseexpo_gym.envs.exploration_env import ExplorationEnv
 
         self.path = path
         self.driver = driver
+        self.policy = FrontierSampleDriver(driver)
         self.env = ExplorationEnv(
             map_source="file", map_path=str(path), predictor="none", window_cells=window_cells,
             start_mode="random", resolution_m=RESOLUTION_M, predict_every_steps=10**9,
             max_steps=driver.max_steps_per_episode + 1,
         )
-        self.env.reset(seed=0)  # loads the floor now, so a floor the library rejects fails here, before any sample
+        _, info = self.env.reset(seed=0)  # loads the floor now, so a floor the library rejects fails here, before any sample
+        self.view: PlannerView = info["planner_view"]
+
+    @property
+    def grid(self) -> OccupancyGrid:
+        """The floor's ground truth (the env's public ``grid``): what labels are cut from."""
+        return self.env.unwrapped.grid
 
     def drive(self, seed: int, rng: np.random.Generator, include_start: bool = False) -> Iterator[tuple[int, int]]:
         """Run one exploring episode (reset with ``seed``), yielding the robot cell after every step (and first the start cell)."""
-        env, driver = self.env, self.driver
-        env.reset(seed=seed)
-        grid = env.grid
+        _, info = self.env.reset(seed=seed)
+        self.view = info["planner_view"]
+        self.policy.reset(rng)
         if include_start:
-            yield grid.cell_of(env._body.pose.x_m, env._body.pose.y_m)
-        since_goal, action = driver.goal_patience_steps, None
-        for _ in range(driver.max_steps_per_episode):
-            if action is None or since_goal >= driver.goal_patience_steps:
-                action = self._frontier_goal(grid, rng)
-                if action is None:
-                    return
-                since_goal = 0
-            _, _, terminated, truncated, info = env.step(action)
-            since_goal += 1
-            if info["goal_reached"] or info["goal_unreachable"]:
-                since_goal = driver.goal_patience_steps
-            yield grid.cell_of(env._body.pose.x_m, env._body.pose.y_m)
+            yield self.view.robot_cell
+        for _ in range(self.driver.max_steps_per_episode):
+            action = self.policy.act(info)
+            if action is None:
+                return
+            _, _, terminated, truncated, info = self.env.step(action)
+            self.view = info["planner_view"]
+            yield self.view.robot_cell
             if terminated or truncated:
                 return
 
     @property
     def observed(self) -> np.ndarray:
         """The episode's observed map so far (uint8 codes, read-only view)."""
-        return self.env._belief.observed
+        return self.view.observed
 
     def episode(self, seed: int, rng: np.random.Generator, window_buf: np.ndarray, label_buf: np.ndarray) -> Iterator[tuple[int, int]]:
         """Run one exploring episode; at each recorded step fill the buffers and yield the robot cell."""
         recorded = 0
         for centre in self.drive(seed, rng):
             if rng.random() < self.driver.record_probability:
-                self.env._belief.local_window_into(centre, window_buf)
-                ground_truth_window(self.env.grid.cells, centre, label_buf.shape[0], out=label_buf)
+                encode_window_into(self.view.observed, centre, window_buf)
+                ground_truth_window(self.grid.cells, centre, label_buf.shape[0], out=label_buf)
                 yield centre
                 recorded += 1
                 if recorded >= self.driver.samples_per_episode:
                     return
-
-    def _frontier_goal(self, grid: OccupancyGrid, rng: np.random.Generator) -> np.ndarray | None:
-        regions = frontier_regions(self.env._belief.observed, min_size_cells=self.driver.min_frontier_cells)
-        if regions.count == 0:
-            return None
-        members = regions.members_rc(int(rng.integers(regions.count)))
-        row, col = members[int(rng.integers(len(members)))]  # a frontier cell itself: the centroid may lie in a wall
-        return grid.frame.normalised_from_cell(float(row), float(col))
 
 
 def pack_samples(windows: np.ndarray, labels: np.ndarray) -> dict[str, np.ndarray]:

@@ -54,14 +54,14 @@ def require_writable_parent(path: Path, what: str) -> None:
 
 def dataset_main(argv: Sequence[str] | None = None) -> int:
     """``senseexpo-dataset --split train|test|houseexpo --samples N [--out DIR] [--seed S] [--global-maps]``: generate a dataset."""
-    from senseexpo_gym.predictors.dataset import (
+    from senseexpo_gym.research.dataset import (
         SPLITS,
         default_dataset_dir,
         generate_dataset,
         floor_subset,
         split_maps,
     )
-    from senseexpo_gym.predictors.global_maps import generate_global_dataset
+    from senseexpo_gym.research.global_maps import generate_global_dataset
 
     parser = OneLineArgumentParser(prog=DATASET_PROG, description="Generate predictor training / test samples with the simulator.")
     parser.add_argument("--split", choices=SPLITS, required=True, help="train: KTH XML training floors; test: KTH test floors; houseexpo: HouseExpo PNGs")
@@ -141,7 +141,7 @@ def _load_config_file(path: Path) -> dict[str, Any]:
 
 def train_main(argv: Sequence[str] | None = None) -> int:
     """``senseexpo-train [--config FILE] --data DIR --out FILE.pt [--arch senseexpo-s] ...``: train (or resume) a predictor."""
-    from senseexpo_gym.predictors.training import TrainConfig, train
+    from senseexpo_gym.research.training import TrainConfig, train
 
     fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
     parser = OneLineArgumentParser(prog=TRAIN_PROG, description="Adversarial training of an occupancy predictor (resumes when <out>.resume.pt exists).")
@@ -192,8 +192,8 @@ def evaluate_predictors(specs: Sequence[str], data_dir: str | Path, limit: int |
     """
     import numpy as np
 
-    from senseexpo_gym.predictors.dataset import WindowDataset, unpack_samples
-    from senseexpo_gym.predictors.metrics import (
+    from senseexpo_gym.research.dataset import WindowDataset, unpack_samples
+    from senseexpo_gym.research.image_metrics import (
         LPIPS,
         FIDInceptionV3,
         find_weights_file,
@@ -300,8 +300,8 @@ def _evaluate_command(args: argparse.Namespace) -> int:
     """``senseexpo-eval-predictor`` after parsing: check the inputs and outputs, then the table (or the calibration report)."""
     import torch
 
-    from senseexpo_gym.predictors.figures import global_figure_rows, save_prediction_figure, window_figure_rows
-    from senseexpo_gym.predictors.global_maps import evaluate_global_paradigms, is_global_dataset
+    from senseexpo_gym.research.figures import global_figure_rows, save_prediction_figure, window_figure_rows
+    from senseexpo_gym.research.global_maps import evaluate_global_paradigms, is_global_dataset
 
     torch.set_num_threads(args.num_threads)
     if args.calibration:
@@ -348,9 +348,9 @@ def _write_rows(prefix: Path, table: str, rows: Sequence[dict[str, Any]]) -> Non
 
 def _calibration_report(args: argparse.Namespace) -> int:
     """``senseexpo-eval-predictor --calibration``: the calibration table, ``PREFIX.{md,csv,json}`` and the reliability PNG."""
-    from senseexpo_gym.predictors.calibration import evaluate_calibration, save_reliability_figure
-    from senseexpo_gym.predictors.global_maps import is_global_dataset
-    from senseexpo_gym.predictors.dataset import read_manifest
+    from senseexpo_gym.research.calibration import evaluate_calibration, save_reliability_figure
+    from senseexpo_gym.research.global_maps import is_global_dataset
+    from senseexpo_gym.research.dataset import read_manifest
 
     if is_global_dataset(args.data):
         return fail(EVAL_PROG, "--calibration needs a local-window dataset (not a --global-maps folder)")
@@ -397,8 +397,8 @@ def _calibrate_command(args: argparse.Namespace) -> int:
     """``senseexpo-calibrate`` after parsing: check the inputs and output, fit every temperature, write them."""
     import torch
 
-    from senseexpo_gym.predictors.calibration import fit_predictor_temperature
-    from senseexpo_gym.predictors.dataset import refuse_test_floors
+    from senseexpo_gym.research.calibration import fit_predictor_temperature
+    from senseexpo_gym.research.dataset import refuse_test_floors
     from senseexpo_gym.predictors.registry import make_predictor
 
     torch.set_num_threads(args.num_threads)
