@@ -5,22 +5,27 @@ Examples::
     senseexpo-bench --quick                                   # embedded procedural maps, about a minute on 1 core
     senseexpo-bench --maps kth mrpb --workers 2 --out runs/paper
     senseexpo-bench --maps procedural:house:5 --policies nearest_frontier senseexpo_frontier --seeds 0 1 2
+    senseexpo-bench --maps kth --sweep grid.yaml --backend ray --workers 8      # a parameter sweep on a local Ray instance
+    senseexpo-bench --maps kth --backend ray --address 10.0.0.5:6379            # on a running Ray cluster
 
 Re-running with the same ``--out`` resumes: an episode whose fingerprint still matches (code,
 env and policy configs, checkpoint contents, start, seed) is loaded, not recomputed; the rest is
-recomputed and the CLI says how many and which part changed. Failed episodes are kept as failures
-(left out of every table) unless ``--retry-errors``; any failure makes the exit status 1.
+recomputed and the CLI says how many and which part changed, whichever ``--backend`` ran them.
+Failed episodes are kept as failures (left out of every table) unless ``--retry-errors``; any
+failure makes the exit status 1.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 from typing import Sequence
 
 from senseexpo_gym.cli_common import OneLineArgumentParser, check_predictor_specs, require_writable_folder, run_main
 from senseexpo_gym.errors import ConfigError
+from senseexpo_gym.evaluation.executor import BACKENDS, RAY_INSTALL_HINT, check_backend, probe_head
 from senseexpo_gym.evaluation.fingerprint import describe_code
 from senseexpo_gym.evaluation.plots import plot_all
 from senseexpo_gym.evaluation.runner import EvaluationConfig, MapSpec, PolicySpec, env_config_for, evaluate, parse_map_spec, procedural_maps
@@ -118,15 +123,51 @@ def check_env_id(env_id: str) -> None:
         raise ConfigError(f"--env-id {env_id!r}: {exc}") from exc
 
 
+def check_executor_flags(backend: str, address: str | None) -> None:
+    """Refuse a bad ``--backend`` / ``--address`` (Ray not installed, an address without Ray, a malformed address or one
+    where no Ray head answers) before any work."""
+    try:
+        check_backend(backend, address)
+        if address is not None:
+            probe_head(address)
+    except ConfigError as exc:
+        flags = f"--backend {backend}" + (f" --address {address}" if address is not None else "")
+        raise ConfigError(f"{flags}: {exc}") from exc
+
+
+def policies_and_seeds(args: argparse.Namespace) -> tuple[list[PolicySpec], list[int]]:
+    """The policy specs (``--policies``, or one per ``--sweep`` grid point) and seeds (``--seeds``, the sweep's, or [0])."""
+    from senseexpo_gym.evaluation.sweep import load_sweep
+
+    if args.sweep is None:
+        return [PolicySpec(name) for name in (args.policies or POLICY_NAMES)], list(args.seeds or [0])
+    if args.policies is not None:
+        raise ConfigError(f"--sweep {args.sweep} and --policies: give one of them (the sweep file names its policies)")
+    sweep = load_sweep(args.sweep)
+    if sweep.seeds is not None and args.seeds is not None:
+        raise ConfigError(f"--sweep {args.sweep} has seeds {sweep.seeds} and --seeds gives {args.seeds}: give them in one place")
+    return sweep.policies, list(args.seeds or sweep.seeds or [0])
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``senseexpo-bench`` argument parser (a bad flag or value: one line on stderr, exit status 2)."""
     parser = OneLineArgumentParser(prog=PROG, description="Run the SenseExpo exploration benchmark.")
     parser.add_argument("--maps", nargs="+", help="map specs: 'procedural[:PRESET[:COUNT]]', a collection (kth, mrpb, houseexpo, ...) or map paths; none = --quick")
-    parser.add_argument("--policies", nargs="+", default=list(POLICY_NAMES), choices=POLICY_NAMES, help="policies to compare (default: all)")
-    parser.add_argument("--seeds", nargs="+", type=int, default=[0], help="episode seeds (env and policy)")
+    parser.add_argument("--policies", nargs="+", default=None, choices=POLICY_NAMES, help="policies to compare (default: all)")
+    parser.add_argument("--sweep", default=None, metavar="FILE",
+                        help="a YAML parameter grid (read with PyYAML; JSON works too) instead of --policies: "
+                             "'policies: {senseexpo_frontier: {switch_margin: [0.0, 0.2]}, nearest_frontier: {}}' and optionally "
+                             "'seeds: [0, 1, 2]'; one policy per combination, named like senseexpo_frontier[switch_margin=0.2]")
+    parser.add_argument("--seeds", nargs="+", type=int, default=None, help="episode seeds (env and policy; default 0, or the sweep file's)")
     parser.add_argument("--starts", nargs="+", type=int, help="published start indices (default: every published start of each map)")
     parser.add_argument("--max-steps", type=int, default=QUICK_MAX_STEPS, help="time steps before an episode is truncated")
-    parser.add_argument("--workers", type=int, default=None, help=f"parallel worker processes (default 1; {QUICK_WORKERS} with --quick)")
+    parser.add_argument("--workers", type=int, default=None,
+                        help=f"parallel workers (default 1; {QUICK_WORKERS} with --quick): processes, or the CPUs of a local Ray instance")
+    parser.add_argument("--backend", default="local", choices=BACKENDS,
+                        help=f"where episodes run: local (this machine's processes, the default) or ray (Ray tasks; {RAY_INSTALL_HINT})")
+    parser.add_argument("--address", default=None, metavar="HOST:PORT",
+                        help="with --backend ray: the head of a running Ray cluster (ray start --head --port=6379); "
+                             "default: a local Ray instance with --workers CPUs")
     parser.add_argument("--predictor", default=None, help="predictor name or checkpoint for the env (default: the env's)")
     parser.add_argument("--mapex-predictor", nargs="+", default=None, metavar="PREDICTOR",
                         help=f"predictor name or checkpoint for the MapEx planner's global prediction (default {DEFAULT_MAPEX_PREDICTOR}; "
@@ -150,25 +191,33 @@ def main(argv: Sequence[str] | None = None) -> int:
 def run_benchmark(args: argparse.Namespace) -> int:
     """Check every input and the output folder, run the episodes, write the tables and figures; the exit status."""
     quick = args.quick or not args.maps
+    check_executor_flags(args.backend, args.address)
     check_env_id(args.env_id)
     maps = quick_maps() if quick else parse_maps(args.maps)
-    if args.reference is not None and args.reference not in args.policies:
-        raise ConfigError(f"--reference {args.reference}: not one of the policies run ({', '.join(args.policies)})")
+    policies, seeds = policies_and_seeds(args)
+    names = [spec.name for spec in policies]
+    if args.reference is not None and args.reference not in names:
+        raise ConfigError(f"--reference {args.reference}: not one of the policies run ({', '.join(names)})")
     workers = args.workers if args.workers is not None else (QUICK_WORKERS if quick else 1)
     predictor = args.predictor or (QUICK_PREDICTOR if quick else None)
     env_overrides = {"predictor": predictor} if predictor else {}
     out = Path(args.out)
     config = EvaluationConfig(env_id=args.env_id, env_overrides=env_overrides, max_steps=args.max_steps, workers=workers,
-                              out_dir=str(out), progress=not args.no_progress)
+                              out_dir=str(out), progress=not args.no_progress, backend=args.backend, address=args.address)
     env_predictor = _env_predictor_spec(args.env_id, env_overrides)
     if env_predictor is not None:  # the env builds it in every episode: a bad one would fail each episode, not the run
         check_predictor_specs([env_predictor])
-    mapex = mapex_overrides(args.mapex_predictor, quick, args.env_id, env_overrides) if "mapex" in args.policies else {}
+    uses_mapex = any(spec.registered_name == "mapex" for spec in policies)
+    mapex = mapex_overrides(args.mapex_predictor, quick, args.env_id, env_overrides) if uses_mapex else {}
     if isinstance(mapex.get("predictor"), list):  # an ensemble: mapex_overrides builds a single predictor, not its members
         check_predictor_specs(mapex["predictor"])
+    swept_predictors = [spec.overrides["predictor"] for spec in policies if "predictor" in spec.overrides]
+    check_predictor_specs([p for chosen in swept_predictors for p in (chosen if isinstance(chosen, (list, tuple)) else [chosen])])
     require_writable_folder(out, "output folder")
-    policies = [PolicySpec(name, mapex) if name == "mapex" and mapex else name for name in args.policies]
-    result = evaluate(policies, maps, args.starts if args.starts else "published", args.seeds, config, retry_errors=args.retry_errors)
+    # MapEx's planner predictor (--mapex-predictor) under whatever a sweep point sets itself.
+    policies = [dataclasses.replace(spec, overrides={**mapex, **spec.overrides}) if spec.registered_name == "mapex" and mapex else spec
+                for spec in policies]
+    result = evaluate(policies, maps, args.starts if args.starts else "published", seeds, config, retry_errors=args.retry_errors)
     traces, summaries = result.write_csv(out)
     _, table = result.write_ratio_table(out, args.reference)
     figures = plot_all(result, out)

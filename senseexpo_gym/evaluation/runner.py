@@ -1,12 +1,14 @@
 """The common evaluation loop: every (policy, map, start, seed) episode, in parallel workers, resumable.
 
-:func:`evaluate` builds one job per episode and runs the ones not already finished. Each
-worker process keeps one env per map, runs the episode (``policy.act`` -> ``env.step`` until
-the env terminates or truncates, or the policy reports exploration complete), and writes the
-finished episode at once, atomically (:func:`~senseexpo_gym.evaluation.results.save_episode`),
-so an interrupted run loses at most the episodes in flight; a restarted run loads every
-finished episode whose fingerprint matches and never recomputes it. A policy or env that
-raises ends only its own episode, recorded with termination ``"error"`` and the message.
+:func:`evaluate` builds one job per episode and hands the ones not already finished to an
+executor (:mod:`senseexpo_gym.evaluation.executor`: this process, local worker processes, or
+Ray on one machine or a cluster). Each worker keeps one env per map and runs the episode
+(``policy.act`` -> ``env.step`` until the env terminates or truncates, or the policy reports
+exploration complete); this process writes each finished episode at once, atomically
+(:func:`~senseexpo_gym.evaluation.results.save_episode`), so an interrupted run loses at most the
+episodes in flight; a restarted run loads every finished episode whose fingerprint matches and
+never recomputes it, whichever backend ran it. A policy or env that raises ends only its own
+episode, recorded with termination ``"error"`` and the message.
 
 Starts: ``"published"`` (default) runs every published start pose of each map (one env-default
 start for maps without); a list of ints picks published start indices; ``None`` lets the env
@@ -15,10 +17,8 @@ choose (a published pose drawn from the seed, or a random free pose).
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 import json
-import multiprocessing
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +29,7 @@ import numpy as np
 
 from senseexpo_gym.atomic import remove_stale_temp_files
 from senseexpo_gym.errors import ConfigError
+from senseexpo_gym.evaluation.executor import EpisodeExecutor, check_backend, make_executor
 from senseexpo_gym.evaluation.fingerprint import changed_parts, episode_fingerprint, policy_identity, provenance
 from senseexpo_gym.evaluation.results import (
     EPISODES_FOLDER, TRACE_COLUMNS, EpisodeKey, EpisodeRecord, EvaluationResult, ResumeReport, episode_path, load_episode, save_episode,
@@ -55,11 +56,19 @@ class PolicySpec:
 
     The override ``predictor`` (a registered predictor name or a checkpoint path) gives the policy
     its own predictor instead of the env's, e.g. a LaMa checkpoint as MapEx's global predictor.
+    ``base_policy`` names the registered policy when ``name`` is only a label, such as a sweep
+    point ``senseexpo_frontier[switch_margin=0.2]`` (:mod:`senseexpo_gym.evaluation.sweep`).
     """
 
     name: str
     overrides: dict[str, Any] = field(default_factory=dict)
     factory: Callable[[gym.Env], ExplorationPolicy] | None = None
+    base_policy: str | None = None
+
+    @property
+    def registered_name(self) -> str:
+        """The registered policy this spec builds (``base_policy``, else ``name``)."""
+        return self.base_policy or self.name
 
 
 @dataclass(frozen=True)
@@ -70,9 +79,15 @@ class EvaluationConfig:
         env_id: registered Gymnasium id every episode runs in.
         env_overrides: ``ExplorationConfig`` overrides for every episode (predictor, lidar, ...).
         max_steps: time steps before an episode is truncated (``termination = "max_steps"``).
-        workers: parallel worker processes (1 = run in this process).
+        workers: parallel workers (1 = run in this process with the local backend; Ray CPUs of a local Ray instance).
         out_dir: folder for the episode files and tables; None = keep results in memory only (no resume).
         progress: show a tqdm progress bar.
+        backend: where episodes run (:mod:`senseexpo_gym.evaluation.executor`): ``"local"`` (this
+            machine's processes) or ``"ray"`` (Ray tasks; ``pip install 'senseexpo_gym[ray]'``).
+        address: with ``backend="ray"``, ``HOST:PORT`` of a running Ray cluster's head; None = a local Ray instance.
+
+    ``workers``, ``backend`` and ``address`` say only where episodes run: they are not part of any
+    episode's fingerprint, so results computed on one backend are reused on another.
     """
 
     env_id: str = "SenseExpo-v0"
@@ -81,6 +96,8 @@ class EvaluationConfig:
     workers: int = 1
     out_dir: str | None = None
     progress: bool = True
+    backend: str = "local"
+    address: str | None = None
 
     def __post_init__(self) -> None:
         if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
@@ -89,6 +106,14 @@ class EvaluationConfig:
             raise ConfigError(f"EvaluationConfig.workers = {self.workers!r}: must be an integer >= 1")
         if "max_steps" in self.env_overrides:
             raise ConfigError("EvaluationConfig.env_overrides: set max_steps on EvaluationConfig, not in env_overrides")
+        if not isinstance(self.backend, str):
+            raise ConfigError(f"EvaluationConfig.backend = {self.backend!r}: must be a backend name (local, ray)")
+        if self.address is not None and not isinstance(self.address, str):
+            raise ConfigError(f"EvaluationConfig.address = {self.address!r}: must be 'HOST:PORT' or None")
+        try:
+            check_backend(self.backend, self.address)
+        except ConfigError as exc:
+            raise ConfigError(f"EvaluationConfig (backend {self.backend!r}, address {self.address!r}): {exc}") from exc
 
 
 @dataclass(frozen=True)
@@ -184,12 +209,13 @@ def evaluate(
     config = config or EvaluationConfig()
     policy_specs = [p if isinstance(p, PolicySpec) else PolicySpec(str(p)) for p in policies]
     for spec in policy_specs:
-        if spec.factory is None and spec.name not in POLICY_NAMES:
-            raise ConfigError(f"unknown policy {spec.name!r}; known policies: {list(POLICY_NAMES)}")
+        if spec.factory is None and spec.registered_name not in POLICY_NAMES:
+            raise ConfigError(f"unknown policy {spec.registered_name!r}; known policies: {list(POLICY_NAMES)}")
     map_specs = [m for spec in maps for m in ([spec] if isinstance(spec, MapSpec) else parse_map_spec(spec))]
     if not policy_specs or not map_specs or not seeds:
         raise ConfigError("evaluate needs at least one policy, one map and one seed")
     jobs = _jobs(policy_specs, map_specs, starts, [int(s) for s in seeds], config)
+    _check_unique_episode_ids(jobs)
 
     if config.out_dir:  # a killed run may have left half-written temp files (never a half-written episode)
         remove_stale_temp_files(Path(config.out_dir) / EPISODES_FOLDER)
@@ -212,7 +238,8 @@ def evaluate(
         else:
             report.reused += 1
             finished[job.key.episode_id] = record
-    for record in _run_jobs(todo, config, already_done=len(finished)):
+    executor = make_executor(config.backend, config.workers, config.address) if todo else None
+    for record in _run_jobs(todo, config, executor, already_done=len(finished)):
         finished[record.key.episode_id] = record
     result = EvaluationResult([finished[j.key.episode_id] for j in jobs], resume=report)
     if config.out_dir:
@@ -234,7 +261,7 @@ def _jobs(policies: list[PolicySpec], maps: list[MapSpec], starts: Sequence[int 
             map_starts = list(starts)
         for policy in policies:
             factory = getattr(policy.factory, "__qualname__", None) if policy.factory is not None else None
-            identity = policy_identity(policy.name, policy.overrides, factory)
+            identity = policy_identity(policy.registered_name, policy.overrides, factory)
             parts = provenance(env_config, identity, [env_config.predictor, policy.overrides.get("predictor")])
             for start in map_starts:
                 for seed in seeds:
@@ -244,21 +271,31 @@ def _jobs(policies: list[PolicySpec], maps: list[MapSpec], starts: Sequence[int 
     return jobs
 
 
-def _run_jobs(jobs: list[EpisodeJob], config: EvaluationConfig, already_done: int):
+def _check_unique_episode_ids(jobs: list[EpisodeJob]) -> None:
+    """Refuse two different episodes whose file names would be the same (policy labels differing only in unsafe characters)."""
+    seen: dict[str, EpisodeKey] = {}
+    for job in jobs:
+        other = seen.setdefault(job.key.episode_id, job.key)
+        if other != job.key:
+            raise ConfigError(f"episodes {other} and {job.key} would share the file {job.key.episode_id}.json; "
+                              "give their policies (or maps) names that differ in letters, digits, '-', '_' or '.'")
+
+
+def _run_jobs(jobs: list[EpisodeJob], config: EvaluationConfig, executor: EpisodeExecutor | None, already_done: int):
+    """Run ``jobs`` on ``executor``, store each finished episode here (atomically) as it arrives, and yield it."""
     from tqdm import tqdm
 
+    # Workers get no out_dir: this process writes every episode, so a Ray node needs no access to the output folder.
+    worker_jobs = [dataclasses.replace(job, out_dir=None) for job in jobs]
     total = len(jobs) + already_done
     with tqdm(total=total, initial=already_done, disable=not config.progress, desc="episodes", unit="ep") as bar:
-        if config.workers == 1 or len(jobs) <= 1:
-            for job in jobs:
-                yield run_episode(job)
-                bar.update(1)
+        if not jobs or executor is None:
             return
-        context = multiprocessing.get_context("spawn")
-        with concurrent.futures.ProcessPoolExecutor(max_workers=min(config.workers, len(jobs)), mp_context=context) as pool:
-            futures = [pool.submit(run_episode, job) for job in jobs]
-            for future in concurrent.futures.as_completed(futures):
-                yield future.result()
+        with executor:
+            for record in executor.run(worker_jobs):
+                if config.out_dir:
+                    save_episode(Path(config.out_dir), record)
+                yield record
                 bar.update(1)
 
 
@@ -332,9 +369,9 @@ def make_episode_policy(spec: PolicySpec, env: gym.Env) -> ExplorationPolicy:
         chosen = overrides.pop("predictor")
         # A list / tuple of specs is MapEx's ensemble: one predictor per member.
         predictor = [make_predictor(p) for p in chosen] if isinstance(chosen, (list, tuple)) else make_predictor(chosen)
-    if spec.name == "mapex":
+    if spec.registered_name == "mapex":
         overrides.setdefault("window_cells", base.config.window_cells)
-    return make_policy(spec.name, predictor=predictor, **overrides)
+    return make_policy(spec.registered_name, predictor=predictor, **overrides)
 
 
 def _record(trace: dict[str, list], info: dict[str, Any], wall_s: float) -> None:
