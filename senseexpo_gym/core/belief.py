@@ -179,23 +179,6 @@ class BeliefMap:
         for subscriber in self._subscribers:
             subscriber.on_belief_change(change)
 
-    # ------------------------------------------------------------------ frame
-    def world_to_cell(self, x_m: float | np.ndarray, y_m: float | np.ndarray) -> tuple:
-        """World metres to continuous cell coordinates (row, col): :meth:`GridFrame.world_to_cell`."""
-        return self.frame.world_to_cell(x_m, y_m)
-
-    def cell_to_world(self, row: float | np.ndarray, col: float | np.ndarray) -> tuple:
-        """Continuous cell coordinates to world metres: :meth:`GridFrame.cell_to_world`."""
-        return self.frame.cell_to_world(row, col)
-
-    def cell_of(self, x_m: float, y_m: float) -> tuple[int, int]:
-        """Integer (row, col) of the cell containing a world point: :meth:`GridFrame.cell_of`."""
-        return self.frame.cell_of(x_m, y_m)
-
-    def contains_cell(self, row: int, col: int) -> bool:
-        """True when cell (row, col) lies on the map."""
-        return self.frame.contains_cell(row, col)
-
     @property
     def observed(self) -> np.ndarray:
         """(H, W) uint8 codes FREE / UNKNOWN / OCCUPIED (read-only view)."""
@@ -230,7 +213,7 @@ class BeliefMap:
         pose = Pose(*map(float, pose))
         if pose != scan.pose:
             raise ConfigError(f"integrate_scan pose {pose} differs from the pose the scan was taken at {scan.pose}")
-        row0, col0 = self.world_to_cell(pose.x_m, pose.y_m)
+        row0, col0 = self.frame.world_to_cell(pose.x_m, pose.y_m)
         stats = raycast.new_stats()
         raycast.mark_beams(
             self._observed, self._predicted, self.coverage_mask, row0, col0, scan.directions,
