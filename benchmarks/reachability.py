@@ -4,7 +4,7 @@
 
 On the fully known ground truth (every free cell free, everything else occupied), per
 start, the fraction of the coverage region reachable by A* on the cost map
-(:mod:`senseexpo_gym.robot.reachability`): ``body`` = coverage cells the robot's disk can
+(:mod:`senseexpo_gym.robot.floor_reach`): ``body`` = coverage cells the robot's disk can
 overlap (the headline: target >= 0.95), ``centre`` = coverage cells its centre can stand on.
 
 * old: the KTH grids halved to 0.1 m with MapEx's occupancy-wins min-pool, and the former
@@ -34,7 +34,7 @@ import numpy as np
 from senseexpo_gym.core.grid import FREE, OccupancyGrid
 from senseexpo_gym.loaders import data_root, list_collection, load_collection_map
 from senseexpo_gym.robot import InflatedCostMap
-from senseexpo_gym.robot.reachability import env_start_poses, known_belief, reach_from
+from senseexpo_gym.robot.floor_reach import env_start_poses, known_belief, reach_from
 
 TARGET = 0.95
 

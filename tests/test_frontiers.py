@@ -7,7 +7,8 @@ import time
 import numpy as np
 import pytest
 
-from senseexpo_gym.core.frontiers import FrontierTracker, frontier_mask, frontier_regions, reachable_frontier_exists
+from senseexpo_gym.core.frontiers import FrontierTracker, frontier_mask, frontier_regions
+from senseexpo_gym.core.reachability import reachable_frontier_exists
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN
 from senseexpo_gym.errors import ConfigError, MapContentError
 

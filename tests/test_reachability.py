@@ -18,8 +18,8 @@ from senseexpo_gym.loaders import list_collection, load_collection_map
 from senseexpo_gym.loaders.kth_grid import halve_keeping_openings, load_kth_grid
 from senseexpo_gym.robot import InflatedCostMap, Navigator, NavigatorConfig, RobotBody, RobotConfig, plan_path
 from senseexpo_gym.robot.costmap import CONTACT_MARGIN_M
-from senseexpo_gym.core.grid import disk_footprint
-from senseexpo_gym.robot.reachability import env_start_poses, known_belief, reach_from
+from senseexpo_gym.core.reachability import disk_footprint
+from senseexpo_gym.robot.floor_reach import env_start_poses, known_belief, reach_from
 
 RADIUS_M = 0.2
 REACH_TARGET = 0.97  # achieved: 0.977 (50052754) at worst, from every env start
@@ -196,7 +196,7 @@ def test_a_random_start_sealed_in_a_closet_is_redrawn_and_every_other_start_stay
     """
     from gymnasium.utils import seeding
 
-    from senseexpo_gym.core.grid import largest_drivable_region
+    from senseexpo_gym.core.reachability import largest_drivable_region
     from senseexpo_gym.loaders.starts import random_free_pose
 
     names = [grid.name for grid, _ in kth_floors]

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from senseexpo_gym.core.grid import FREE, UNKNOWN, CellWindow, nearest_passable_cell
+from senseexpo_gym.core.grid import FREE, UNKNOWN, CellWindow
 from senseexpo_gym.errors import ConfigError, MapContentError
 
 if TYPE_CHECKING:
@@ -182,63 +182,6 @@ class FrontierTracker:
         if observed.shape != self.shape:
             raise MapContentError(f"FrontierTracker built for shape {self.shape}, got an observed map of shape {observed.shape}")
         return observed
-
-
-def passable_mask(cost_weights: np.ndarray) -> np.ndarray:
-    """(H, W) bool: cells the robot disk may occupy (finite navigator weight)."""
-    return np.isfinite(check_cost_weights(cost_weights))
-
-
-#: How far (in cells) to look for a passable start when the robot's own cell is impassable (inflation can
-#: cover it). The navigator's A* uses the same value as its start-escape radius, so policies and
-#: navigator agree on where the robot can go.
-START_SEARCH_RADIUS_CELLS = 4
-
-
-def start_cell(cost_weights: np.ndarray, robot_rc: tuple[int, int]) -> tuple[int, int] | None:
-    """The robot's cell when passable, else the nearest passable cell within ``START_SEARCH_RADIUS_CELLS`` (None if none)."""
-    h, w = cost_weights.shape
-    r, c = int(robot_rc[0]), int(robot_rc[1])
-    if not (0 <= r < h and 0 <= c < w):
-        return None
-    if np.isfinite(cost_weights[r, c]):
-        return r, c
-    return nearest_passable_cell(cost_weights, (r, c), START_SEARCH_RADIUS_CELLS)
-
-
-def reachable_mask(cost_weights: np.ndarray, robot_rc: tuple[int, int]) -> np.ndarray:
-    """(H, W) bool: passable cells 8-connected to the robot (empty when no passable start cell is near the robot)."""
-    passable = passable_mask(cost_weights)
-    start = start_cell(cost_weights, robot_rc)
-    if start is None:
-        return np.zeros_like(passable)
-    _, labels = cv2.connectedComponents(passable.view(np.uint8), connectivity=8)
-    return labels == labels[start]
-
-
-def reachable_frontier_exists(observed: np.ndarray, cost_weights: np.ndarray, robot_rc: tuple[int, int]) -> bool:
-    """True when a frontier cell, or a cell 8-adjacent to one, is joined to the robot through passable cells.
-
-    Passable means a finite ``cost_weights`` entry; connectivity is 8-neighbour, as the
-    navigator's grid search. A robot standing on an impassable cell (inflation can cover it)
-    starts from the nearest passable cell within the navigator's start-escape radius
-    (:func:`start_cell`).
-    """
-    frontier = frontier_mask(observed)
-    if not frontier.any():
-        return False
-    reachable = reachable_mask(cost_weights, robot_rc)
-    near_frontier = cv2.dilate(frontier.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    return bool(np.any(reachable & near_frontier))
-
-
-# ---------------------------------------------------------------------- helpers
-def check_cost_weights(cost_weights: np.ndarray) -> np.ndarray:
-    """``cost_weights`` as an array after checking it is a 2-D float map (a :class:`MapContentError` otherwise)."""
-    weights = np.asarray(cost_weights)
-    if weights.ndim != 2 or not np.issubdtype(weights.dtype, np.floating):
-        raise MapContentError(f"cost_weights must be a 2-D float array, got shape {weights.shape} dtype {weights.dtype}")
-    return weights
 
 
 def _check_codes(observed: np.ndarray) -> np.ndarray:

@@ -194,32 +194,6 @@ def clearance_cells_map(cells: np.ndarray) -> np.ndarray:
     return cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
 
 
-def disk_footprint(radius_cells: float) -> np.ndarray:
-    """uint8 kernel of the cell offsets whose square a disk of ``radius_cells`` centred on a cell centre overlaps."""
-    reach = int(math.ceil(radius_cells + 0.5))
-    offsets = np.arange(-reach, reach + 1)
-    gap = np.maximum(np.abs(offsets) - 0.5, 0.0)
-    return ((gap[:, None] ** 2 + gap[None, :] ** 2) < radius_cells**2).astype(np.uint8)
-
-
-def largest_drivable_region(cells: np.ndarray, radius_cells: float) -> np.ndarray:
-    """bool mask of the largest 8-connected region of cell centres a disk of ``radius_cells`` fits on.
-
-    A centre fits when the disk overlaps no non-free cell square and stays on the map: the
-    planning cost map's rule on the fully known map (``robot/costmap.py``), 8-connected like A*.
-    The region is where a robot can be put down and driven between; a closet whose doorway is
-    narrower than the disk is not in it.
-    """
-    blocked = (np.asarray(cells) != FREE).astype(np.uint8)
-    near_obstacle = cv2.dilate(blocked, disk_footprint(radius_cells), borderType=cv2.BORDER_CONSTANT, borderValue=1)
-    count, labels = cv2.connectedComponents((near_obstacle == 0).astype(np.uint8), connectivity=8)
-    if count <= 1:
-        return np.zeros(blocked.shape, dtype=bool)
-    sizes = np.bincount(labels.ravel(), minlength=count)
-    sizes[0] = 0
-    return labels == int(np.argmax(sizes))
-
-
 def components_containing(mask: np.ndarray, seeds_rc: Iterable[tuple[int, int]]) -> np.ndarray:
     """Union of the 4-connected components of ``mask`` that contain any seed cell.
 
@@ -269,22 +243,6 @@ def _resample_axis(a: np.ndarray, ratio: float, fill: int, axis: int) -> np.ndar
 def _resample_priority(a: np.ndarray, ratio: float, fill: int) -> np.ndarray:
     a = np.asarray(a, dtype=np.uint8)
     return _resample_axis(_resample_axis(a, ratio, fill, axis=0), ratio, fill, axis=1)
-
-
-def nearest_passable_cell(weights: np.ndarray, cell_rc: tuple[int, int], radius_cells: int) -> tuple[int, int] | None:
-    """The finite-weight cell nearest to ``cell_rc`` (Euclidean, within ``radius_cells``), or None."""
-    r, c = cell_rc
-    height, width = weights.shape
-    r0, r1 = max(r - radius_cells, 0), min(r + radius_cells + 1, height)
-    c0, c1 = max(c - radius_cells, 0), min(c + radius_cells + 1, width)
-    rows, cols = np.nonzero(np.isfinite(weights[r0:r1, c0:c1]))
-    if len(rows) == 0:
-        return None
-    distance_sq = (rows + r0 - r) ** 2 + (cols + c0 - c) ** 2
-    best = int(np.argmin(distance_sq))  # first minimum = smallest row, then column
-    if distance_sq[best] > radius_cells**2:
-        return None
-    return (int(rows[best] + r0), int(cols[best] + c0))
 
 
 class CellWindow(NamedTuple):

@@ -25,9 +25,10 @@ import gymnasium as gym
 import numpy as np
 
 from senseexpo_gym.core.belief import BeliefMap
-from senseexpo_gym.core.frontiers import FrontierTracker, reachable_frontier_exists
+from senseexpo_gym.core.frontiers import FrontierTracker
 from senseexpo_gym.core.grid import OccupancyGrid, Pose
 from senseexpo_gym.core.planner_view import PlannerView
+from senseexpo_gym.core.reachability import reachable_frontier_exists
 from senseexpo_gym.envs.action import make_action_type
 from senseexpo_gym.envs.config import ExplorationConfig, make_config
 from senseexpo_gym.envs.map_source import MapSource

@@ -17,7 +17,8 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from senseexpo_gym.core.grid import FREE, OCCUPIED, OccupancyGrid, Pose, clearance_cells_map, components_containing, largest_drivable_region
+from senseexpo_gym.core.grid import FREE, OCCUPIED, OccupancyGrid, Pose, clearance_cells_map, components_containing
+from senseexpo_gym.core.reachability import largest_drivable_region
 from senseexpo_gym.errors import ConfigError, MapContentError, StartPoseError
 
 # Largest grid a loader builds (cells); guards against corrupt headers asking for absurd sizes.
@@ -120,7 +121,7 @@ def random_free_pose(
     """A uniformly drawn pose at the centre of a free cell with ``clearance_m`` to the nearest non-free cell, random heading.
 
     With ``robot_radius_m`` the pose also lies in the largest region a
-    disk of that radius can drive through (:func:`~senseexpo_gym.core.grid.largest_drivable_region`), so a start is
+    disk of that radius can drive through (:func:`~senseexpo_gym.core.reachability.largest_drivable_region`), so a start is
     never sealed in a closet: a first draw outside it is redrawn inside it, and every first draw
     inside it is kept, so starts that were already fine do not move.
     Deterministic for a seeded ``rng``; the pose passes ``grid.validate_pose(pose, clearance_m)``.

@@ -17,7 +17,7 @@ import numba
 import numpy as np
 
 from senseexpo_gym.errors import ConfigError
-from senseexpo_gym.core.frontiers import check_cost_weights, passable_mask, reachable_mask, start_cell
+from senseexpo_gym.core.reachability import check_cost_weights, passable_mask, reachable_mask, start_cell
 
 def path_cost_field_m(
     cost_weights: np.ndarray,

@@ -23,8 +23,8 @@ import math
 import numpy as np
 import pyastar2d
 
-from senseexpo_gym.core.frontiers import START_SEARCH_RADIUS_CELLS as DEFAULT_ESCAPE_RADIUS_CELLS
-from senseexpo_gym.core.grid import nearest_passable_cell
+from senseexpo_gym.core.reachability import START_SEARCH_RADIUS_CELLS as DEFAULT_ESCAPE_RADIUS_CELLS
+from senseexpo_gym.core.reachability import nearest_passable_cell
 from senseexpo_gym.errors import ActionError, MapContentError
 
 DEFAULT_ESCAPE_WEIGHT = 50.0

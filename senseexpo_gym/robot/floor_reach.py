@@ -1,7 +1,7 @@
 """How much of a map's coverage region the robot can reach from a start, on the fully known map, by the planning model.
 
 Two fractions of the coverage region, both from the cells A* can reach (finite weight,
-8-connected to the start's cell, as :func:`senseexpo_gym.core.frontiers.reachable_mask`):
+8-connected to the start's cell, as :func:`senseexpo_gym.core.reachability.reachable_mask`):
 
 * ``centre``: coverage cells the robot's *centre* can stand on. Cells closer to a wall than
   the radius never count, so this stays well below 1 (about 0.8-0.9 on KTH floors).
@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from senseexpo_gym.core.frontiers import reachable_mask
-from senseexpo_gym.core.grid import FREE, OCCUPIED, OccupancyGrid, Pose, disk_footprint
+from senseexpo_gym.core.grid import FREE, OCCUPIED, OccupancyGrid, Pose
+from senseexpo_gym.core.reachability import disk_footprint, reachable_mask
 
 
 @dataclass(frozen=True)
