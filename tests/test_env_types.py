@@ -91,7 +91,7 @@ def test_a_bad_type_is_refused_at_construction(field, value, message):
 
 def test_a_registered_action_type_needs_no_env_change():
     class TopLeftFirst(CellGoal):
-        """Every action commands the top-left free cell region: a stand-in for a user's own decoding."""
+        """Every action commands the centre of cell (1, 1): a stand-in for a user's own decoding."""
 
         name = "test_top_left"
 
