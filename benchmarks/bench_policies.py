@@ -15,10 +15,11 @@ MapEx section (``--mapex-only`` runs just it): at an early belief (``--scans``) 
 mid-episode belief (``--mid-scans`` scans within ``--mid-radius-m`` of the start), the default
 ``variant="mapex"`` (visibility region, straight-line distance) against the earlier
 ``variant="raycast"`` (250-ray lidar gain, path cost) measured in the same run, both between
-refreshes (cached prediction); and the global-prediction refresh after ``--refresh-scans``
-further scans near the robot: every tile re-predicted vs the tile cache (only tiles whose
-observed content changed), with the smoothing predictor and with ``--mapex-predictor``
-(default ``lama-s``; ``none`` skips it).
+refreshes (the cached prediction handed in through ``PlannerView.global_prediction``); and the
+global-prediction refresh (:class:`~senseexpo_gym.predictors.global_prediction.GlobalPredictionService`)
+after ``--refresh-scans`` further scans near the robot: every tile re-predicted vs the tile cache
+(only tiles whose observed content changed), with the smoothing predictor and with
+``--mapex-predictor`` (default ``lama-s``; ``none`` skips it).
 
 Usage: ``python benchmarks/bench_policies.py [--floors 50015847 50052750] [--scans 12] [--repeats 7]``
        ``python benchmarks/bench_policies.py --mapex-only --floors 50015847 50010535_PLAN2``
@@ -42,6 +43,7 @@ from senseexpo_gym.core.planner_view import PlannerView
 from senseexpo_gym.loaders.kth_grid import load_kth_grid
 from senseexpo_gym.policies import make_policy
 from senseexpo_gym.policies.path_costs import path_cost_field_m
+from senseexpo_gym.predictors.global_prediction import GlobalPredictionService
 from senseexpo_gym.predictors.heuristic import SmoothingPredictor
 from senseexpo_gym.robot.costmap import InflatedCostMap
 from senseexpo_gym.sensors.lidar import Lidar, LidarConfig
@@ -114,21 +116,27 @@ def bench_floor(floor: str, scans: int, repeats: int) -> None:
     predictor = SmoothingPredictor()
     timings: dict[str, float] = {}
     for name in ("random_frontier", "nearest_frontier", "senseexpo_frontier", "mapex"):
-        policy = make_policy(name, predictor=predictor)
+        # MapEx reads the prediction handed in by the view: goal selection between refreshes (the common case).
+        policy = make_policy(name, predictor=predictor, **({"use_env_global_prediction": True} if name == "mapex" else {}))
         allowed = policy._allowed_mask(view)
+        select_view = view
 
         def select() -> None:
             policy.reset(0)
-            if name == "mapex":
-                policy.prediction = cached  # goal selection between refreshes (the common case)
-            policy._allowed_mask(view)
-            goal = policy.select_goal(view, allowed)
+            policy._allowed_mask(select_view)
+            goal = policy.select_goal(select_view, allowed)
             assert goal is not None, f"{name} found no goal on {floor}"
 
         if name == "mapex":
-            policy.reset(0)
-            refresh_ms = median_ms(lambda: policy._predict_global(view), max(2, repeats // 3))
-            cached = policy._predict_global(view)
+            service = policy.prediction_service
+
+            def full_refresh():
+                service.reset(0)  # no tile cache: every tile re-predicted
+                return service.refresh(view.observed, view.step)
+
+            refresh_ms = median_ms(full_refresh, max(2, repeats // 3))
+            cached = full_refresh()
+            select_view = dataclasses.replace(view, global_prediction=lambda: cached)
             print(f"  mapex global prediction refresh (every {policy.config.refresh_every_steps} steps, "
                   f"{-(-h // WINDOW_CELLS) * -(-w // WINDOW_CELLS)} tiles, smoothing predictor): {refresh_ms:7.1f} ms")
         select()  # warm-up (numba compile, imports)
@@ -168,16 +176,17 @@ def bench_mapex(floor: str, scans: int, radius_m: float, refresh_scans: int, rep
     smoothing = SmoothingPredictor()
     timings: dict[str, float] = {}
     for variant in ("raycast", "mapex"):
-        policy = MapExPolicy(smoothing, MapExConfig(variant=variant))
-        cached = policy._predict_global(view)
+        policy = MapExPolicy(smoothing, MapExConfig(variant=variant, use_env_global_prediction=True))
+        cached = policy.prediction_service.refresh(view.observed, view.step)
+        # goal selection between refreshes (the common case): the cached prediction handed in by the view
+        cached_view = dataclasses.replace(view, global_prediction=lambda cached=cached: cached)
         allowed = policy._allowed_mask(view)
         count = len(policy.candidates(view, allowed))
 
         def select() -> None:
             policy.reset(0)
-            policy.prediction = cached  # goal selection between refreshes (the common case)
-            policy._allowed_mask(view)
-            assert policy.select_goal(view, allowed) is not None, f"mapex/{variant} found no goal on {floor}"
+            policy._allowed_mask(cached_view)
+            assert policy.select_goal(cached_view, allowed) is not None, f"mapex/{variant} found no goal on {floor}"
 
         select()  # warm-up (numba compile)
         timings[variant] = median_ms(select, repeats)
@@ -192,15 +201,17 @@ def bench_mapex(floor: str, scans: int, radius_m: float, refresh_scans: int, rep
 
         members.append((predictor_name, make_predictor(predictor_name)))
     for name, predictor in members:
-        full = MapExPolicy(predictor, MapExConfig(cache_tiles=False))
-        full_ms = median_ms(lambda: full._predict_global(later), max(2, repeats // 3))
-        cached_policy = MapExPolicy(predictor, MapExConfig())
+        config = MapExConfig()
+        settings = {"window_cells": config.window_cells, "uncertainty": config.uncertainty, "mc_dropout_samples": config.mc_dropout_samples}
+        full = GlobalPredictionService(predictor, cache_tiles=False, **settings)
+        full_ms = median_ms(lambda: full.refresh(later.observed, later.step), max(2, repeats // 3))
+        cached_service = GlobalPredictionService(predictor, cache_tiles=True, **settings)
         times, changed = [], 0
         for _ in range(max(2, repeats // 3)):
-            cached_policy.reset(0)
-            cached_policy._predict_global(view)  # the previous refresh
+            cached_service.reset(0)
+            cached_service.refresh(view.observed, view.step)  # the previous refresh
             t = time.perf_counter()
-            changed = cached_policy._predict_global(later).tiles_predicted
+            changed = cached_service.refresh(later.observed, later.step).tiles_predicted
             times.append(time.perf_counter() - t)
         inc_ms = 1e3 * statistics.median(times)
         print(f"  refresh ({name}) after {refresh_scans} more scans: all {tiles} tiles {full_ms:7.1f} ms vs tile cache "

@@ -402,10 +402,7 @@ def run_episode(spec: dict[str, Any]) -> dict[str, Any]:
         termination = "budget"
         while step < spec["step_budget"]:
             phase = "act"
-            action = policy.act(observation, info)
-            if policy.done:
-                termination = "policy_done"
-                break
+            action = policy.act(observation, info)  # a done policy holds; the env then terminates
             phase = "step"
             observation, reward, terminated, truncated, info = env.step(action)
             step += 1

@@ -36,7 +36,7 @@ from senseexpo_gym.policies import ExplorationPolicy, make_policy
 #: default never makes a stored episode look like the same configuration.
 BASE: dict[str, Any] = {"utility": "ratio", "min_cost_m": 1.0, "gain_radius_m": 8.0, "unpredicted_free_weight": 0.5,
                         "switch_margin": 0.2, "dbscan_eps_m": 0.3, "dbscan_min_samples": 3, "reselect_on_prediction": True,
-                        "reselect_tabu_steps": 100, "reselect_tabu_radius_m": 2.0, "reselect_tabu_after": 2}
+                        "reselect_tabu_steps": 100, "reselect_tabu_radius_m": 2.0, "reselect_tabu_after": 2, "closeout_gain_m2": 0.0}
 #: The paper's utility form ``gain - w * cost`` at these weights (m² per metre), the rest as BASE.
 DIFFERENCE_WEIGHTS = [1.0, 2.0, 4.0]
 #: One-at-a-time variations around BASE: parameter -> values tried.
@@ -49,6 +49,7 @@ SWEEP: dict[str, list[Any]] = {
     "reselect_on_prediction": [False],
     "reselect_tabu_steps": [0, 20, 50],
     "reselect_tabu_after": [1],
+    "closeout_gain_m2": [1.0, 4.0],
 }
 LEVELS = (0.8, 0.9)
 
@@ -58,9 +59,11 @@ def senseexpo_with(overrides: dict[str, Any], env: Any) -> ExplorationPolicy:
     return make_policy("senseexpo_frontier", **overrides)
 
 
-def configurations(only: list[str] | None) -> dict[str, dict[str, Any]]:
+def configurations(only: list[str] | None, with_algorithm1: bool = True) -> dict[str, dict[str, Any]]:
     """Name -> SenseExpo overrides: the base, the difference-utility weights, every one-at-a-time variation, Algorithm 1."""
-    configs: dict[str, dict[str, Any]] = {"base": dict(BASE), "algorithm1": {"variant": "algorithm1"}}
+    configs: dict[str, dict[str, Any]] = {"base": dict(BASE)}
+    if with_algorithm1:
+        configs["algorithm1"] = {"variant": "algorithm1"}
     for weight in DIFFERENCE_WEIGHTS:
         if not only or "utility" in only:
             configs[f"utility=difference,w={weight}"] = {**BASE, "utility": "difference", "gain_weight_m2_per_m": weight}
@@ -117,15 +120,27 @@ def paired_ratios(episodes, policy: str, reference: str = "nearest_frontier", co
 ENV_SWEEP: dict[str, list[Any]] = {"predict_every_steps": [2, 10], "window_cells": [192, 320]}
 
 
-def paired_rows(reference, result, names: list[str]) -> list[tuple[str, dict[float, tuple[float, int]], float]]:
-    """Per configuration name: the paired T80 / T90 ratios against ``reference``'s nearest frontier and the mean final coverage."""
+def paired_end_ratio(episodes, policy: str, reference: str = "nearest_frontier") -> tuple[float, int]:
+    """(mean of steps-to-episode-end_policy / steps_reference over paired episodes, number of pairs)."""
+    steps: dict[tuple, dict[str, int]] = {}
+    for record in episodes:
+        if record.termination != "error":
+            steps.setdefault((record.key.map, record.key.start, record.key.seed), {})[record.key.policy] = record.summary.steps
+    ratios = [s[policy] / s[reference] for s in steps.values() if policy in s and reference in s and s[reference] > 0]
+    return (float(np.mean(ratios)) if ratios else math.nan, len(ratios))
+
+
+def paired_rows(reference, result, names: list[str]) -> list[tuple[str, dict[float, tuple[float, int]], float, tuple[float, int]]]:
+    """Per configuration name: the paired T80 / T90 ratios against ``reference``'s nearest frontier, the mean final
+    coverage and the paired ratio of steps to the episode's end."""
     rows = []
     for name in names:
         policy = f"sx[{name}]"
         episodes = reference.episodes if result is reference else \
             [*(r for r in reference.episodes if r.key.policy == "nearest_frontier"), *(r for r in result.episodes if r.key.policy == policy)]
         finals = [r.summary.final_coverage for r in result.episodes if r.key.policy == policy]
-        rows.append((name, paired_ratios(episodes, policy), float(np.mean(finals)) if finals else math.nan))
+        rows.append((name, paired_ratios(episodes, policy), float(np.mean(finals)) if finals else math.nan,
+                     paired_end_ratio(episodes, policy)))
     return rows
 
 
@@ -146,11 +161,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reuse-reference", action="store_true",
                         help="take the base episodes (nearest frontier and the planner configurations) stored in --out as they are, "
                              "without checking their fingerprints, and run only the --env-sweep / --predictors groups")
+    parser.add_argument("--skip-algorithm1", action="store_true", help="do not run the paper's Algorithm 1 beside the sweep")
     parser.add_argument("--out", default="runs/tune-senseexpo")
     args = parser.parse_args(argv)
 
     maps = training_maps(args.floors, args.procedural, args.map_seed)[: args.first_maps]
-    configs = configurations(args.only)
+    configs = configurations(args.only, with_algorithm1=not args.skip_algorithm1)
 
     def run(env_overrides: dict[str, Any], named: dict[str, dict[str, Any]], folder: str, with_reference: bool):
         policies = (["nearest_frontier"] if with_reference else []) + [
@@ -183,11 +199,12 @@ def main(argv: list[str] | None = None) -> int:
     lines = [f"Sensitivity of the SenseExpo planner on training maps ({len(maps)} maps x {len(args.seeds)} seeds, "
              f"cap {args.max_steps} steps): paired mean T / nearest frontier's T (observed coverage)"]
     for title, rows in sections:
-        lines += ["", f"### {title}", "", "| configuration | T80 ratio (n) | T90 ratio (n) | mean final coverage |", "|---|---|---|---|"]
-        for name, ratios, final in rows:
+        lines += ["", f"### {title}", "",
+                  "| configuration | T80 ratio (n) | T90 ratio (n) | mean final coverage | steps to the end, ratio (n) |", "|---|---|---|---|---|"]
+        for name, ratios, final, (end_ratio, end_pairs) in rows:
             cells = [f"{ratios[level][0]:.3f} ({ratios[level][1]})" for level in LEVELS]
-            lines.append(f"| {name} | {cells[0]} | {cells[1]} | {final:.3f} |")
-        lines.append(f"| nearest_frontier | 1 | 1 | {np.mean(finals_nf):.3f} |")
+            lines.append(f"| {name} | {cells[0]} | {cells[1]} | {final:.3f} | {end_ratio:.3f} ({end_pairs}) |")
+        lines.append(f"| nearest_frontier | 1 | 1 | {np.mean(finals_nf):.3f} | 1 |")
     text = "\n".join(lines) + "\n"
     atomic_write_bytes(Path(args.out) / "sensitivity.md", text.encode())
     print(text)

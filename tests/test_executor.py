@@ -179,7 +179,7 @@ def test_a_sweep_grid_expands_into_one_labelled_policy_per_combination():
 @pytest.mark.parametrize(("grid", "fragments"), [
     ({"senseexpo_frontier": {"gain_weight": [0.5], "hysteresis": [0.0]}},
      ["policy 'senseexpo_frontier' has no parameter 'gain_weight'", "did you mean 'gain_weight_m2_per_m'", "switch_margin"]),
-    ({"nearest_frontier": {"switch_margin": [0.1]}}, ["policy 'nearest_frontier' has no parameter 'switch_margin'", "blacklist_radius_m"]),
+    ({"nearest_frontier": {"switch_margin": [0.1]}}, ["policy 'nearest_frontier' has no parameter 'switch_margin'", "min_region_cells"]),
     ({"no_such_policy": {}}, ["unknown policy 'no_such_policy'", "nearest_frontier"]),
     ({"senseexpo_frontier": {"switch_margin": []}}, ["parameter 'switch_margin': the value list is empty"]),
     ({"senseexpo_frontier": {"switch_margin": [0.1, 0.1]}}, ["same policy point twice: senseexpo_frontier[switch_margin=0.1]"]),

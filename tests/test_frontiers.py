@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from senseexpo_gym.core.frontiers import FrontierTracker, frontier_mask, frontier_regions
-from senseexpo_gym.core.reachability import reachable_frontier_exists
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN
 from senseexpo_gym.errors import ConfigError, MapContentError
 
@@ -142,21 +141,3 @@ def kth_floor_observed(data_root):
     return observed, (h // 2 - 30, h // 2 + 30, w // 2 - 30, w // 2 + 30)
 
 
-def test_reachable_frontier_exists_respects_walls_and_passability():
-    observed = np.full((20, 20), FREE, np.uint8)
-    observed[:, 10] = OCCUPIED  # wall splitting the map
-    observed[5:8, 15:18] = UNKNOWN  # an unknown pocket on the right side
-    weights = np.where(observed == OCCUPIED, np.inf, 1.0).astype(np.float32)
-    assert reachable_frontier_exists(observed, weights, (10, 15))  # same side as the pocket
-    assert not reachable_frontier_exists(observed, weights, (10, 3))  # behind the wall
-    weights[:, 11:] = np.inf  # the right side becomes impassable (inflation) but the frontier stays
-    weights[4:9, 14:19] = np.inf
-    assert not reachable_frontier_exists(observed, weights, (10, 3))
-    # Frontier cells that are themselves impassable (inflation) count through a reachable 8-neighbour ...
-    weights = np.where(observed == OCCUPIED, np.inf, 1.0).astype(np.float32)
-    weights[4:9, 14:19] = np.inf  # the pocket's frontier ring and the pocket
-    assert reachable_frontier_exists(observed, weights, (10, 15))
-    # ... but not when that neighbourhood is impassable as well.
-    weights[3:10, 13:20] = np.inf
-    assert not reachable_frontier_exists(observed, weights, (10, 15))
-    assert not reachable_frontier_exists(np.full((5, 5), FREE, np.uint8), np.ones((5, 5), np.float32), (2, 2))

@@ -19,11 +19,11 @@ from senseexpo_gym.policies.mapex import mapex_frontier_mask, mapex_region_goals
 from senseexpo_gym.policies.visibility import visibility_mask, visible_unknown_sums
 from senseexpo_gym.predictors.base import Predictor
 from senseexpo_gym.predictors.heuristic import SmoothingPredictor, UniformPredictor
-from scenes import RES_M, info_for, planner_view, run_policy
+from scenes import ConstantPredictor, RES_M, info_for, planner_view, run_policy
 
 
-def make_view(observed, robot_rc, sensor_range_m=2.5, step=0):
-    return planner_view(observed, robot_rc=robot_rc, sensor_range_m=sensor_range_m, step=step)
+def make_view(observed, robot_rc, sensor_range_m=2.5, step=0, **fields):
+    return planner_view(observed, robot_rc=robot_rc, sensor_range_m=sensor_range_m, step=step, **fields)
 
 
 def goal_of(policy, view):
@@ -47,16 +47,6 @@ class WholeMapPredictor(Predictor):
         out[windows[:, 0] > 0.5] = 0.0
         out[windows[:, 2] > 0.5] = 1.0
         return out
-
-
-class ConstantPredictor(Predictor):
-    name = "constant"
-
-    def __init__(self, p):
-        self.p = np.float32(p)
-
-    def predict(self, windows):
-        return np.full((windows.shape[0], windows.shape[2], windows.shape[3]), self.p, np.float32)
 
 
 # ---------------------------------------------------------------------- visibility region
@@ -123,8 +113,12 @@ def test_mapex_frontier_regions_of_at_most_10_cells_are_ignored():
     assert mapex_frontier_mask(observed).sum() == 10
     goal = goal_of(MapExPolicy(UniformPredictor(), MapExConfig(window_cells=64)), view)
     assert goal is not None and 19 <= goal[0] <= 21 and 19 <= goal[1] <= 22
+    # MapEx's strict rule finds no region; the env's rule (regions of 3 cells) still has this one, and every
+    # policy falls back to it. Only when the env counts no region this small is exploration complete.
     strict = MapExPolicy(UniformPredictor(), MapExConfig(window_cells=64, fallback_region_cells=None))
-    assert goal_of(strict, view) is None and strict.done
+    assert goal_of(strict, view) is not None and strict.goal.source == "open_region"
+    strict = MapExPolicy(UniformPredictor(), MapExConfig(window_cells=64, fallback_region_cells=None))
+    assert goal_of(strict, make_view(observed, (30, 30), min_frontier_region_cells=11)) is None and strict.done
 
 
 def test_mapex_goal_is_the_member_nearest_the_region_mean():

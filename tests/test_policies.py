@@ -18,8 +18,8 @@ from senseexpo_gym.predictors.heuristic import UniformPredictor
 from scenes import RES_M, brute_force_boundary, info_for, planner_view, random_belief
 
 
-def make_view(observed, predicted=None, robot_rc=(5, 5), sensor_range_m=4.0, step=0, unknown_cost=2.0):
-    return planner_view(observed, predicted, robot_rc, sensor_range_m, step, unknown_cost)
+def make_view(observed, predicted=None, robot_rc=(5, 5), sensor_range_m=4.0, step=0, unknown_cost=2.0, **fields):
+    return planner_view(observed, predicted, robot_rc, sensor_range_m, step, unknown_cost, **fields)
 
 
 def goal_cell(policy, view, **flags):
@@ -134,6 +134,34 @@ def test_senseexpo_done_only_when_no_observed_frontier_remains():
     np.testing.assert_allclose(action, view.action_for(view.pose.x_m, view.pose.y_m))
 
 
+def test_senseexpo_closes_out_like_nearest_frontier_when_the_prediction_shows_nothing_worth_a_detour():
+    """A far frontier with a tiny predicted gain, and a near one behind which a wall is predicted (so not in F):
+    by utility SenseExpo drives to the far one; closing out, it takes the near region of the env's rule."""
+    from senseexpo_gym.policies.base import OPEN_REGION
+
+    observed = np.full((30, 60), OCCUPIED, np.uint8)
+    observed[2:28, 2:58] = FREE
+    observed[14, 50:53] = UNKNOWN  # far: predicted open, about 0.015 m2 behind it
+    observed[14, 10:14] = UNKNOWN  # near: a wall predicted behind it
+    predicted = np.where(observed == FREE, 0.0, np.where(observed == OCCUPIED, 1.0, 0.5)).astype(np.float32)
+    predicted[14, 10:14] = 0.95
+    view = make_view(observed, predicted, robot_rc=(20, 6), was_predicted=np.ones(observed.shape, bool))
+    by_utility = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.0))
+    assert goal_cell(by_utility, view)[1] >= 48 and by_utility.goal.source == "predicted"
+    closing = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.5))
+    cell = goal_cell(closing, view)
+    assert closing.goal.source == OPEN_REGION and abs(cell[0] - 14) <= 1 and 9 <= cell[1] <= 14
+    # A new prediction while closing out does not pull it back to the far speck.
+    later = make_view(observed, predicted, robot_rc=(20, 6), was_predicted=np.ones(observed.shape, bool), prediction_count=1)
+    assert goal_cell(closing, later) == cell
+    # A big predicted-open area ends the close-out: re-selection switches to it.
+    observed[3:12, 40:56] = UNKNOWN  # 144 cells, 0.72 m2 predicted free
+    predicted = np.where(observed == FREE, 0.0, np.where(observed == OCCUPIED, 1.0, 0.5)).astype(np.float32)
+    predicted[14, 10:14] = 0.95
+    opened = make_view(observed, predicted, robot_rc=(20, 6), was_predicted=np.ones(observed.shape, bool), prediction_count=2)
+    assert goal_cell(closing, opened) != cell and closing.goal.source == "predicted"
+
+
 # ---------------------------------------------------------------------- nearest frontier
 def test_nearest_frontier_is_path_nearest_not_euclid_nearest():
     observed = np.full((40, 60), OCCUPIED, np.uint8)
@@ -240,9 +268,9 @@ def test_mapex_prefers_the_frontier_facing_high_variance_unknown_space():
 
 def test_mapex_selection_equals_brute_force_gain_per_path_cost():
     view = many_frontier_view()
-    from senseexpo_gym.policies.base import region_goal_cells
+    from senseexpo_gym.core.completion import open_frontier_goals
 
-    targets = np.array([cell for cell, _ in region_goal_cells(view, reachable_mask(view.cost_weights, view.robot_cell), 3)])
+    targets = np.array([cell for cell, _ in open_frontier_goals(view.observed, reachable_mask(view.cost_weights, view.robot_cell), 3)])
     assert len(targets) == 16
     rng = np.random.default_rng(2)
     for trial in range(5):
@@ -357,31 +385,67 @@ def test_random_frontier_is_seeded():
     assert len(set(sequence(3))) > 3
 
 
-def test_goal_commitment_and_blacklist():
+def test_goal_commitment_and_the_envs_given_up_places():
     view = many_frontier_view()
     policy = NearestFrontierPolicy()
     first = goal_cell(policy, view)
     for _ in range(5):
         assert goal_cell(policy, view) == first  # committed
-    second = goal_cell(policy, view, goal_reached=True)
-    assert second != first  # the reached goal is blacklisted, another frontier is nearest now
-    third = goal_cell(policy, view, goal_unreachable=True)
-    assert third not in (first, second)
-    # A goal whose frontier vanished (its unknown patch got observed) is dropped, without blacklisting.
+    # The env gave the goal up (here: reached) and marked the cells around it: the policy drops it
+    # and no new goal goes there. The policy keeps no memory of its own: the env's mask is the one.
+    r, c = first
+    given_up = np.zeros(view.shape, bool)
+    given_up[r - 5 : r + 6, c - 5 : c + 6] = True
+    view_after = make_view(view.observed, robot_rc=(20, 40), given_up=given_up)
+    second = goal_cell(policy, view_after, goal_given_up=True)
+    assert second != first and not given_up[second]
+    assert goal_cell(NearestFrontierPolicy(), view) == first  # without the env's mask the same frontier again
+    # Unreachable or timed out: dropped and chosen afresh (the env marks it, the next view carries that).
+    selections = policy.selections
+    assert goal_cell(policy, view_after, goal_unreachable=True) == second and policy.selections == selections + 1
+    assert goal_cell(policy, view_after, goal_timed_out=True) == second and policy.selections == selections + 2
+    # A goal whose frontier vanished (its unknown patch got observed) is dropped, and another one taken.
     observed = view.observed.copy()
-    r, c = third
+    r, c = second
     observed[r - 3 : r + 4, c - 3 : c + 4][observed[r - 3 : r + 4, c - 3 : c + 4] == UNKNOWN] = FREE
-    view2 = make_view(observed, robot_rc=(20, 40))
-    fourth = goal_cell(policy, view2)
-    assert fourth != third and len(policy._blacklist_m) == 2
-    # Blocked for max_blocked_steps steps in a row -> given up.
-    policy = NearestFrontierPolicy()
-    g = goal_cell(policy, view)
-    for _ in range(policy.config.max_blocked_steps - 1):
-        assert goal_cell(policy, view, blocked=True) == g
-    assert goal_cell(policy, view, blocked=True) != g
+    fourth = goal_cell(policy, make_view(observed, robot_rc=(20, 40), given_up=given_up))
+    assert fourth not in (first, second)
     policy.reset(0)
     assert policy.goal is None and not policy.done
+
+
+class SeesNothing(NearestFrontierPolicy):
+    """A policy whose own selection never finds a goal (e.g. one that only trusts a prediction that saw nothing)."""
+
+    def select_goal(self, view, allowed):
+        return None
+
+
+def test_a_policy_that_sees_no_goal_falls_back_to_the_envs_rule():
+    """A policy's own selection can be empty while the env's rule still has an open region: that region is taken,
+    and only when the env's rule has none either is the policy done (the env then reports exploration complete)."""
+    from senseexpo_gym.core.completion import exploration_complete
+    from senseexpo_gym.policies.base import OPEN_REGION
+
+    observed = np.full((30, 30), OCCUPIED, np.uint8)
+    observed[2:28, 2:28] = FREE
+    observed[14, 20:24] = UNKNOWN  # a 4-cell unknown strip: a frontier region of 10 cells
+    view = make_view(observed, robot_rc=(6, 6))
+    policy = SeesNothing()
+    assert goal_cell(policy, view) is not None and policy.goal.source == OPEN_REGION and not policy.done
+    assert abs(policy.goal.cell_rc[0] - 14) <= 1 and 19 <= policy.goal.cell_rc[1] <= 24
+    assert not exploration_complete(view.observed, view.cost_weights, view.robot_cell)
+    # The env counts only regions of min_frontier_region_cells: with 11 this one is not work left.
+    stricter = make_view(observed, robot_rc=(6, 6), min_frontier_region_cells=11)
+    fresh = SeesNothing()
+    assert goal_cell(fresh, stricter) is None and fresh.done
+    assert exploration_complete(view.observed, view.cost_weights, view.robot_cell, min_region_cells=11)
+    # ... and a region the env gave up is not work left either.
+    given_up = np.zeros(observed.shape, bool)
+    given_up[10:19, 16:28] = True
+    fresh = SeesNothing()
+    assert goal_cell(fresh, make_view(observed, robot_rc=(6, 6), given_up=given_up)) is None and fresh.done
+    assert exploration_complete(view.observed, view.cost_weights, view.robot_cell, given_up)
 
 
 def test_every_policy_is_done_on_a_closed_explored_room_and_bad_configs_raise():

@@ -88,7 +88,7 @@ def test_a_door_with_a_predicted_wall_right_behind_is_no_frontier_and_a_big_gain
     # right door: one unknown column, predicted wall -> no frontier; left: a big predicted-free room, farther.
     observed, predicted = corridor_scene(p_left=0.05, p_right=0.95, right_depth=3)
     view = make_view(observed, predicted, robot_rc=(15, 45))
-    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(utility="difference", gain_weight_m2_per_m=0.1))
+    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.0, utility="difference", gain_weight_m2_per_m=0.1))
     points = policy.frontier_points(observed, predicted)
     assert points[:, 20].any() and not points[:, 49].any()
     policy.act(None, info_for(view))
@@ -103,16 +103,17 @@ def test_a_door_with_a_predicted_wall_right_behind_is_no_frontier_and_a_big_gain
 
 
 def test_weight_trades_gain_for_path_cost():
+    """The utility's trade-off, with closing out switched off so that only the utility decides."""
     # left room deep (gain 15 m² at 0.05), right room shallow (gain 4.75 m²); the robot is by the right door
     observed, predicted = corridor_scene(p_left=0.05, p_right=0.05, right_depth=5)
     view = make_view(observed, predicted, robot_rc=(15, 46))
-    greedy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(utility="difference", gain_weight_m2_per_m=0.1, gain_radius_m=5.0))
+    greedy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.0, utility="difference", gain_weight_m2_per_m=0.1, gain_radius_m=5.0))
     greedy.act(None, info_for(view))
     assert greedy.goal.cell_rc[1] == 20
-    thrifty = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(utility="difference", gain_weight_m2_per_m=8.0, gain_radius_m=5.0))
+    thrifty = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.0, utility="difference", gain_weight_m2_per_m=8.0, gain_radius_m=5.0))
     thrifty.act(None, info_for(view))
     assert thrifty.goal.cell_rc[1] == 49
-    ratio = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(utility="ratio", gain_radius_m=5.0))
+    ratio = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.0, utility="ratio", gain_radius_m=5.0))
     clusters, _ = ratio.score_by_gain(view, ratio.frontier_points(observed, predicted), 3,
                                       np.isfinite(view.cost_weights), observed == FREE)
     np.testing.assert_allclose(clusters.utilities, clusters.gains_m2 / np.maximum(clusters.costs_m, 1.0) - 1e-9 * clusters.costs_m)
@@ -121,7 +122,7 @@ def test_weight_trades_gain_for_path_cost():
 def test_reselects_when_the_prediction_updates_with_hysteresis():
     observed, predicted = corridor_scene(p_left=0.05, p_right=0.05, right_depth=20)
     view = make_view(observed, predicted, robot_rc=(15, 35), prediction_count=1)
-    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(utility="difference", gain_weight_m2_per_m=0.1, switch_margin=0.2))
+    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.0, utility="difference", gain_weight_m2_per_m=0.1, switch_margin=0.2))
     policy.act(None, info_for(view))
     first = policy.goal.cell_rc
     assert first[1] in (20, 49)

@@ -7,10 +7,11 @@ its arrays are read-only views of the env's own buffers (no copy per step).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Callable, Protocol
 
 import numpy as np
 
+from senseexpo_gym.core.completion import MIN_FRONTIER_REGION_CELLS
 from senseexpo_gym.core.frame import GridFrame
 from senseexpo_gym.core.grid import Pose
 
@@ -41,8 +42,17 @@ class PlannerView:
         was_predicted: (H, W) bool, True where a local prediction was ever fused (elsewhere an
             unobserved cell holds the 0.5 prior, not a prediction); None = not provided.
         prediction_count: how many local predictions were fused so far (changes when the prediction updates).
+        given_up: (H, W) bool, True within the give-up radius of a goal reached, unreachable or timed
+            out this episode (:mod:`senseexpo_gym.core.completion`): no new goal goes there; None = none.
+        min_frontier_region_cells: the env's smallest frontier region that is work left (its
+            exploration-complete rule, which every policy falls back to).
         goal_encoder: the env's action type, which :meth:`action_for` / :meth:`action_for_cell` use;
             None = the default ``goal_normalised`` action.
+        global_prediction: zero-argument callable returning the env's shared whole-map prediction of
+            this step (a :class:`senseexpo_gym.predictors.global_prediction.GlobalPrediction`: tiled mean /
+            variance, cached by the env's service), computed only when called; None = the env offers none.
+            Not part of equality (a callable, not belief state), and dropped when the view is pickled (a
+            vector env sends infos between processes: it would carry the predictor along every step).
         frame: the :class:`GridFrame` of the maps (from their shape, ``resolution_m`` and ``origin_m``).
     """
 
@@ -57,7 +67,10 @@ class PlannerView:
     step: int = 0
     was_predicted: np.ndarray | None = None
     prediction_count: int = 0
+    given_up: np.ndarray | None = None
+    min_frontier_region_cells: int = MIN_FRONTIER_REGION_CELLS
     goal_encoder: GoalEncoder | None = None
+    global_prediction: Callable[[], Any] | None = None
     frame: GridFrame = field(init=False, repr=False)
 
     _ARRAY_FIELDS = ("observed", "predicted", "cost_weights")
@@ -67,12 +80,19 @@ class PlannerView:
         if not isinstance(other, PlannerView):
             return NotImplemented
         arrays_equal = all(np.array_equal(getattr(self, f), getattr(other, f)) for f in self._ARRAY_FIELDS)
-        scalars = ("pose", "resolution_m", "origin_m", "sensor_range_m", "robot_radius_m", "step", "prediction_count")
-        masks_equal = (self.was_predicted is None) == (other.was_predicted is None) and (
-            self.was_predicted is None or np.array_equal(self.was_predicted, other.was_predicted))
+        scalars = ("pose", "resolution_m", "origin_m", "sensor_range_m", "robot_radius_m", "step", "prediction_count",
+                   "min_frontier_region_cells")
+        masks_equal = all(
+            (getattr(self, f) is None) == (getattr(other, f) is None) and (
+                getattr(self, f) is None or np.array_equal(getattr(self, f), getattr(other, f)))
+            for f in ("was_predicted", "given_up"))
         return arrays_equal and masks_equal and all(getattr(self, f) == getattr(other, f) for f in scalars)
 
     __hash__ = None  # type: ignore[assignment]  # holds arrays: not hashable
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle state without ``global_prediction`` (see the attribute)."""
+        return {**self.__dict__, "global_prediction": None}
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "frame", GridFrame(self.observed.shape, self.resolution_m, self.origin_m))

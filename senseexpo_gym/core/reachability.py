@@ -1,7 +1,7 @@
 """What the robot can reach: passable cells, the connected region around the robot, the drivable region of a known map.
 
-One module for every reachability question, used by the env (is a frontier still reachable:
-exploration complete), the policies (which frontier cells can be driven to), the navigator (a
+One module for every reachability question, used by the end-of-exploration rule and the policies
+(which frontier cells can be driven to, :mod:`senseexpo_gym.core.completion`), the navigator (a
 passable start cell next to the robot) and the random-start draw (a start is never sealed in a
 closet). Passable means a finite cost-map weight; connectivity is 8-neighbour, as the
 navigator's A* searches.
@@ -14,7 +14,6 @@ import math
 import cv2
 import numpy as np
 
-from senseexpo_gym.core.frontiers import frontier_mask
 from senseexpo_gym.core.grid import FREE
 from senseexpo_gym.errors import MapContentError
 
@@ -57,22 +56,6 @@ def reachable_mask(cost_weights: np.ndarray, robot_rc: tuple[int, int]) -> np.nd
         return np.zeros_like(passable)
     _, labels = cv2.connectedComponents(passable.view(np.uint8), connectivity=8)
     return labels == labels[start]
-
-
-def reachable_frontier_exists(observed: np.ndarray, cost_weights: np.ndarray, robot_rc: tuple[int, int]) -> bool:
-    """True when a frontier cell, or a cell 8-adjacent to one, is joined to the robot through passable cells.
-
-    Passable means a finite ``cost_weights`` entry; connectivity is 8-neighbour, as the
-    navigator's grid search. A robot standing on an impassable cell (inflation can cover it)
-    starts from the nearest passable cell within the navigator's start-escape radius
-    (:func:`start_cell`).
-    """
-    frontier = frontier_mask(observed)
-    if not frontier.any():
-        return False
-    reachable = reachable_mask(cost_weights, robot_rc)
-    near_frontier = cv2.dilate(frontier.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    return bool(np.any(reachable & near_frontier))
 
 
 def nearest_passable_cell(weights: np.ndarray, cell_rc: tuple[int, int], radius_cells: int) -> tuple[int, int] | None:

@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
+from senseexpo_gym.core.completion import MIN_FRONTIER_REGION_CELLS
 from senseexpo_gym.errors import ConfigError
 from senseexpo_gym.robot.body import RobotConfig
 from senseexpo_gym.sensors.lidar import LidarConfig
@@ -50,12 +51,19 @@ class ExplorationConfig:
         lidar: :class:`LidarConfig`; robot: :class:`RobotConfig` (radius, step length).
         unknown_cost: extra A* cost per unknown cell (0 = unknown is as cheap as free).
         goal_tolerance_m: distance at which a commanded goal counts as reached.
+        goal_timeout_steps: a goal commanded this many steps in a row is given up.
+        give_up_radius_m: a goal given up (reached, unreachable or timed out) gives up the cells
+            within this distance (metres): frontier cells left there are ones the lidar could not
+            clear from there (:mod:`senseexpo_gym.core.completion`).
     Episode:
         max_steps: time steps before ``truncated``.
         coverage_target: ``terminated`` once observed coverage reaches it (1.0 = only when
             exploration is complete).
-        frontier_check_every_steps: how often the full reachable-frontier check runs (the
-            incremental frontier count runs every step).
+        min_frontier_region_cells: the smallest frontier region that is work left (cells);
+            exploration is complete when no region this large has a reachable goal cell that is
+            not given up (:func:`senseexpo_gym.core.completion.exploration_complete`).
+        frontier_check_every_steps: how often that check runs besides after every goal reached
+            or given up (the incremental frontier count runs every step).
     Prediction / observation:
         window_cells: side of the square local window fed to the predictor (cells).
         overview_cells: side of the fixed-size global overview image (cells of the image).
@@ -63,6 +71,9 @@ class ExplorationConfig:
             default; ``"unet-s"``, ``"smoothing"``, ``"none"``, ...), a checkpoint
             path, or a :class:`~senseexpo_gym.predictors.base.Predictor` instance.
         predict_every_steps: run the predictor every this many steps (1 = every step).
+        global_prediction_refresh_steps: the shared whole-map prediction of the env's predictor
+            (``PlannerView.global_prediction``, computed only when a policy asks) is recomputed
+            when at least this many steps old.
         observation: the observation type, ``{"type": name, **options}``: ``"belief_windows"``
             (default) or ``"observed_windows"`` (:mod:`senseexpo_gym.envs.observation`).
     Action:
@@ -91,15 +102,19 @@ class ExplorationConfig:
     robot: RobotConfig = field(default_factory=RobotConfig)
     unknown_cost: float = 2.0
     goal_tolerance_m: float = 0.3
+    goal_timeout_steps: int = 400
+    give_up_radius_m: float = 0.5
 
     max_steps: int = 1000
     coverage_target: float = 1.0
+    min_frontier_region_cells: int = MIN_FRONTIER_REGION_CELLS
     frontier_check_every_steps: int = 25
 
     window_cells: int = 256
     overview_cells: int = 128
     predictor: Any = "senseexpo-s"
     predict_every_steps: int = 5
+    global_prediction_refresh_steps: int = 10
     observation: dict = field(default_factory=lambda: {"type": "belief_windows"})
 
     action: dict = field(default_factory=lambda: {"type": "goal_normalised"})
@@ -137,6 +152,12 @@ class ExplorationConfig:
             raise bad("goal_tolerance_m", "must be > 0")
         if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
             raise bad("max_steps", "must be an integer >= 1")
+        for name in ("goal_timeout_steps", "min_frontier_region_cells", "global_prediction_refresh_steps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise bad(name, "must be an integer >= 1")
+        if not (isinstance(self.give_up_radius_m, (int, float)) and math.isfinite(self.give_up_radius_m) and self.give_up_radius_m >= 0):
+            raise bad("give_up_radius_m", "must be a finite number of metres >= 0")
         if not 0 < self.coverage_target <= 1:
             raise bad("coverage_target", "must be in (0, 1]")
         if not self.frontier_check_every_steps >= 1:

@@ -15,20 +15,25 @@ overview and the pose, a Dict of fixed shapes, images uint8 channel-first) or
 ``"observed_windows"``, see :mod:`senseexpo_gym.envs.observation`. Sending the same goal again
 keeps the current path. Policies encode goals through ``PlannerView.action_for_cell``, which
 follows the env's action type.
+
+The env alone decides the end of exploration (:mod:`senseexpo_gym.core.completion`): it gives up
+goals reached, unreachable or commanded for ``goal_timeout_steps`` (``info["goal_given_up"]``,
+``PlannerView.given_up``) and terminates when no frontier region it still counts is left.
 """
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from senseexpo_gym.core.belief import BeliefMap
+from senseexpo_gym.core.completion import GivenUpPlaces, exploration_complete
 from senseexpo_gym.core.frontiers import FrontierTracker
 from senseexpo_gym.core.grid import OccupancyGrid, Pose
 from senseexpo_gym.core.planner_view import PlannerView
-from senseexpo_gym.core.reachability import reachable_frontier_exists
 from senseexpo_gym.envs.action import make_action_type
 from senseexpo_gym.envs.config import ExplorationConfig, make_config
 from senseexpo_gym.envs.map_source import MapSource
@@ -37,6 +42,7 @@ from senseexpo_gym.envs.overview import BlockOverview
 from senseexpo_gym.envs.rendering import render_episode
 from senseexpo_gym.errors import SenseExpoError
 from senseexpo_gym.metrics import ExplorationMetrics
+from senseexpo_gym.predictors.global_prediction import GlobalPredictionService
 from senseexpo_gym.predictors.oracle import ground_truth_window
 from senseexpo_gym.predictors.registry import make_predictor
 from senseexpo_gym.robot.body import RobotBody
@@ -68,6 +74,10 @@ class ExplorationEnv(gym.Env):
         self.config = make_config(config if config is not None else preset, **overrides)
         self.render_mode = render_mode
         self.predictor = make_predictor(self.config.predictor)
+        # The shared whole-map prediction (PlannerView.global_prediction), computed only when a policy asks. Not for
+        # the benchmark oracle: it is handed the ground truth of the robot's own window only.
+        self._global_prediction = None if getattr(self.predictor, "needs_ground_truth", False) else GlobalPredictionService(
+            self.predictor, window_cells=self.config.window_cells, refresh_every_steps=self.config.global_prediction_refresh_steps)
         self._maps = MapSource(self.config)
         s = self.config.window_cells
         self.observation_type = make_observation_type(self.config.observation, s, self.config.overview_cells)
@@ -86,6 +96,8 @@ class ExplorationEnv(gym.Env):
         published start pose to use).
         """
         super().reset(seed=seed)
+        if self._global_prediction is not None:
+            self._global_prediction.reset(seed)
         options = options or {}
         key, grid = self._maps.pick(self.np_random, seed)
         self.grid = grid
@@ -96,7 +108,9 @@ class ExplorationEnv(gym.Env):
 
         self._belief = BeliefMap.for_grid(grid)
         self._costmap = InflatedCostMap(grid.shape, grid.resolution_m, self.config.robot.radius_m, self.config.unknown_cost)
-        self._navigator = Navigator(self._body, self._costmap, NavigatorConfig(goal_tolerance_m=self.config.goal_tolerance_m))
+        self._navigator = Navigator(self._body, self._costmap, NavigatorConfig(
+            goal_tolerance_m=self.config.goal_tolerance_m, goal_timeout_steps=self.config.goal_timeout_steps))
+        self._given_up = GivenUpPlaces(grid.shape, grid.resolution_m, self.config.give_up_radius_m)
         self._navigator.reset(start, self._belief.observed)
         self._frontiers = FrontierTracker(grid.shape)
         self._metrics = ExplorationMetrics(grid)
@@ -126,17 +140,20 @@ class ExplorationEnv(gym.Env):
         self._path_length_m += nav.distance_m
         self._collisions += int(nav.collided)
         self._step_count += 1
+        goal_given_up = nav.goal_cell is not None and (nav.goal_reached or nav.goal_unreachable or nav.goal_timed_out)
+        if goal_given_up:
+            self._given_up.give_up(nav.goal_cell)
 
         new_coverage_cells = self._sense()
         if self._step_count % self.config.predict_every_steps == 0:
             self._predict()
 
         reward = new_coverage_cells * self.grid.resolution_m**2 * self.config.reward_per_m2 - self.config.step_cost
-        complete = self._exploration_complete(nav.goal_unreachable)
+        complete = self._exploration_complete(goal_given_up)
         coverage = self._metrics.snapshot().coverage
         terminated = complete or coverage >= self.config.coverage_target
         truncated = (not terminated) and self._step_count >= self.config.max_steps
-        info = self._info(new_coverage_cells, exploration_complete=complete)
+        info = self._info(new_coverage_cells, exploration_complete=complete, goal_given_up=goal_given_up)
         return self._observation(), float(reward), bool(terminated), bool(truncated), info
 
     # ------------------------------------------------------------------ the pipeline
@@ -154,13 +171,17 @@ class ExplorationEnv(gym.Env):
         probabilities = self.predictor(self._window_buffer)
         self._belief.fuse_prediction(centre, probabilities[0])
 
-    def _exploration_complete(self, goal_unreachable: bool) -> bool:
-        """No frontier on the observed map, or (checked every few steps) none the robot can reach."""
+    def _exploration_complete(self, goal_given_up: bool) -> bool:
+        """No frontier on the observed map, or (checked after each goal given up and every few steps) no open region.
+
+        The rule is :func:`senseexpo_gym.core.completion.exploration_complete`, the one every policy falls back to.
+        """
         if self._frontiers.count == 0:
             return True
         due = self._step_count % self.config.frontier_check_every_steps == 0
-        if due or goal_unreachable:
-            return not reachable_frontier_exists(self._belief.observed, self._costmap.weights, self._robot_cell())
+        if due or goal_given_up:
+            return exploration_complete(self._belief.observed, self._costmap.weights, self._robot_cell(),
+                                        self._given_up.mask, self.config.min_frontier_region_cells)
         return False
 
     # ------------------------------------------------------------------ helpers
@@ -203,10 +224,15 @@ class ExplorationEnv(gym.Env):
             step=self._step_count,
             was_predicted=self._belief.was_predicted,
             prediction_count=self._belief.prediction_count,
+            given_up=self._given_up.mask,
+            min_frontier_region_cells=self.config.min_frontier_region_cells,
             goal_encoder=self.action_type,
+            # partial, not a lambda: the step is fixed when the view is built
+            global_prediction=None if self._global_prediction is None else functools.partial(
+                self._global_prediction.get, self._belief.observed, self._step_count),
         )
 
-    def _info(self, new_coverage_cells: int, exploration_complete: bool) -> dict[str, Any]:
+    def _info(self, new_coverage_cells: int, exploration_complete: bool, goal_given_up: bool = False) -> dict[str, Any]:
         """The step's info dict: progress, the metrics of :mod:`senseexpo_gym.metrics`, navigation flags, the planner view."""
         metrics = self._metrics.snapshot()
         nav = self._last_nav
@@ -226,6 +252,8 @@ class ExplorationEnv(gym.Env):
             "blocked": bool(nav.blocked) if nav else False,
             "goal_reached": bool(nav.goal_reached) if nav else False,
             "goal_unreachable": bool(nav.goal_unreachable) if nav else False,
+            "goal_timed_out": bool(nav.goal_timed_out) if nav else False,
+            "goal_given_up": goal_given_up,
             "replanned": bool(nav.replanned) if nav else False,
             "exploration_complete": exploration_complete,
             "planner_view": self.planner_view(),

@@ -25,9 +25,10 @@ map coverage and the time to each map-coverage threshold; files of another versi
 with a clear error (:meth:`EpisodeRecord.from_json`, :meth:`EvaluationResult.load`) and rerun by
 :func:`~senseexpo_gym.evaluation.runner.evaluate`.
 
-Terminations: ``exploration_complete`` (the env found no reachable frontier), ``coverage_target``
-(the env's coverage target was reached), ``policy_done`` (the policy found no goal left),
-``max_steps`` (truncated), ``error`` (the policy or the env raised; the trace holds the steps done).
+Terminations: ``exploration_complete`` (the env found no open frontier region, :mod:`senseexpo_gym.core.completion`),
+``coverage_target`` (the env's coverage target was reached), ``max_steps`` (truncated), ``error`` (the
+policy or the env raised; the trace holds the steps done). ``policy_done`` (the policy found no goal
+left) only appears in results of versions before the env alone decided the end of exploration.
 """
 
 from __future__ import annotations

@@ -338,10 +338,7 @@ def run_episode(job: EpisodeJob) -> EpisodeRecord:
         _record(trace, info, time.perf_counter() - t0)
         while True:
             t0 = time.perf_counter()
-            action = policy.act(observation, info)
-            if policy.done:
-                termination = "policy_done"
-                break
+            action = policy.act(observation, info)  # a done policy holds; the env then reports exploration complete
             observation, _, terminated, truncated, info = env.step(action)
             _record(trace, info, time.perf_counter() - t0)
             if terminated:

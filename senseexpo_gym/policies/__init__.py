@@ -37,10 +37,11 @@ def policy_config(name: str, **config: Any) -> PolicyConfig:
 
 
 def make_policy(name: str, predictor: Predictor | list[Predictor] | None = None, **config: Any) -> ExplorationPolicy:
-    """Build a policy by name with config overrides; MapEx needs ``predictor`` (one predictor or an ensemble list)."""
+    """Build a policy by name with config overrides; MapEx needs ``predictor`` (one predictor or an ensemble list)
+    unless it reads the env's shared global prediction only (``use_env_global_prediction=True``)."""
     cfg = policy_config(name, **config)
     factory = _FACTORIES[name][1]
-    if name == MapExPolicy.name and predictor is None:
+    if name == MapExPolicy.name and predictor is None and not getattr(cfg, "use_env_global_prediction", False):
         raise ConfigError("policy 'mapex' needs a predictor (or a list of them) for its global prediction")
     return factory(predictor, cfg)
 

@@ -1,22 +1,25 @@
-"""The common exploration-policy interface: goal commitment, blacklisting, the "exploration complete" signal.
+"""The common exploration-policy interface: goal commitment and the shared end of exploration.
 
 Every policy reads only ``info["planner_view"]`` (a :class:`~senseexpo_gym.core.planner_view.PlannerView`:
 the belief, never the ground truth) and answers with the env action that commands a goal.
 The base class owns the commitment rule shared by all of them: keep the current goal until
 
-* the env reports it reached (``info["goal_reached"]``),
-* the env reports it unreachable (``info["goal_unreachable"]``), or the robot was
-  ``info["blocked"]`` for ``max_blocked_steps`` steps in a row, or ``goal_timeout_steps`` passed,
+* the env reports it given up (``info["goal_given_up"]``: reached, unreachable, or commanded
+  for the env's ``goal_timeout_steps``),
 * it became invalid: its cell is impassable in ``cost_weights``, or none of the frontier cells
   it stands for is a frontier any more (under the policy's own frontier definition), or
 * the policy's :meth:`ExplorationPolicy._reconsider_goal` hook switches to a better one (the
   SenseExpo planner does when the prediction updated; the others never do).
 
-Goals that were reached, unreachable, blocked or timed out are *blacklisted*: no later goal is
-placed within ``blacklist_radius_m`` of them in the same episode. This stops a policy from
-returning forever to a frontier it cannot observe away (e.g. unknown cells behind beam gaps).
-When a policy finds no goal, :attr:`ExplorationPolicy.done` becomes True and the action holds
-the robot's position.
+New goals go only to cells the robot can reach and the env has not given up
+(``PlannerView.given_up``: the cells around goals given up earlier in the episode), so no policy
+returns forever to a frontier it cannot observe away (e.g. unknown cells behind beam gaps).
+
+When a policy's own selection finds no goal, it falls back to the nearest *open* frontier region,
+the env's exploration-complete rule (:mod:`senseexpo_gym.core.completion`): the env alone decides
+when exploration is complete, and no policy idles while the env still sees work. Only when no open
+region is left either does :attr:`ExplorationPolicy.done` become True (the action then holds the
+robot's position, and the env terminates with ``info["exploration_complete"]``).
 """
 
 from __future__ import annotations
@@ -30,27 +33,17 @@ from typing import Any, Callable, Mapping, Sequence
 import cv2
 import numpy as np
 
-from senseexpo_gym.core.frontiers import frontier_regions
-from senseexpo_gym.core.grid import FREE
+from senseexpo_gym.core.completion import goal_cells_allowed, open_frontier_goals
+from senseexpo_gym.core.frontiers import frontier_mask
 from senseexpo_gym.core.planner_view import PlannerView
 from senseexpo_gym.errors import ConfigError
-from senseexpo_gym.policies.path_costs import reachable_mask
+from senseexpo_gym.policies.path_costs import path_cost_field_m
 
 
 @dataclass(frozen=True)
 class PolicyConfig:
-    """Goal-commitment settings shared by every policy.
-
-    Attributes:
-        blacklist_radius_m: no new goal within this distance (metres) of a goal that was
-            reached, unreachable, blocked or timed out earlier in the episode.
-        goal_timeout_steps: give a goal up (and blacklist it) after this many env steps.
-        max_blocked_steps: give a goal up after this many consecutive ``info["blocked"]`` steps.
-    """
-
-    blacklist_radius_m: float = 0.5
-    goal_timeout_steps: int = 400
-    max_blocked_steps: int = 3
+    """Settings every policy has (none yet: goal give-ups and the end of exploration are the env's,
+    ``ExplorationConfig.goal_timeout_steps`` / ``give_up_radius_m`` / ``min_frontier_region_cells``)."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -58,10 +51,6 @@ class PolicyConfig:
 
     def _check(self, name: str, value: Any) -> str | None:
         """Why ``value`` is invalid for field ``name`` (None when it is fine); subclasses extend it."""
-        if name == "blacklist_radius_m" and not (is_real(value) and value >= 0):
-            return "must be a finite number of metres >= 0"
-        if name in ("goal_timeout_steps", "max_blocked_steps") and not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
-            return "must be an integer >= 1"
         return None
 
 
@@ -102,13 +91,18 @@ class FrontierGoal:
         cell_rc: (row, col) of the goal cell (reachable when chosen).
         members_rc: (n, 2) int cells of the frontier cluster / region behind the goal.
         score: the policy's selection score (utility, gain, -cost ...), for logs.
-        source: which frontier set produced it (``"observed"`` or ``"predicted"``).
+        source: which frontier set produced it (``"observed"``, ``"predicted"``, or :data:`OPEN_REGION`
+            for the env's rule as the fallback).
     """
 
     cell_rc: tuple[int, int]
     members_rc: np.ndarray
     score: float
     source: str = "observed"
+
+
+#: ``FrontierGoal.source`` of a goal from the env's rule (the fallback): re-validated on the classic frontier.
+OPEN_REGION = "open_region"
 
 
 class ExplorationPolicy(abc.ABC):
@@ -125,17 +119,14 @@ class ExplorationPolicy(abc.ABC):
 
     # ------------------------------------------------------------------ public API
     def reset(self, seed: int | None = None) -> None:
-        """Forget the episode (goal, blacklist, done flag) and reseed the policy's random generator."""
+        """Forget the episode (goal, done flag) and reseed the policy's random generator."""
         self.rng = np.random.default_rng(seed)
         self._goal: FrontierGoal | None = None
         self._done = False
-        self._blacklist_m: list[tuple[float, float]] = []
-        self._goal_steps = 0
-        self._blocked_steps = 0
 
     @property
     def done(self) -> bool:
-        """True once the policy found no goal left: exploration is complete as far as it can tell."""
+        """True once neither the policy nor the env's rule finds a goal: the env then reports exploration complete."""
         return self._done
 
     @property
@@ -152,19 +143,22 @@ class ExplorationPolicy(abc.ABC):
             self._reconsider_goal(view, lambda: self._allowed_mask(view))
         if self._goal is None:
             start = time.perf_counter()
-            self._set_goal(self.select_goal(view, self._allowed_mask(view)))
+            allowed = self._allowed_mask(view)
+            goal = self.select_goal(view, allowed)
+            if goal is None:  # the env's rule: the nearest open frontier region, if any is left
+                goal = nearest_open_frontier_goal(view, allowed, view.min_frontier_region_cells, source=OPEN_REGION)
+            self._set_goal(goal)
             self.last_selection_time_s = time.perf_counter() - start
             self.selections += 1
         if self._goal is None:
             self._done = True
             return view.action_for(view.pose.x_m, view.pose.y_m)
         self._done = False
-        self._goal_steps += 1
         return view.action_for_cell(*self._goal.cell_rc)
 
     @abc.abstractmethod
     def select_goal(self, view: PlannerView, allowed: np.ndarray) -> FrontierGoal | None:
-        """A new goal whose cell is in ``allowed`` (reachable, not blacklisted), or None when none is left."""
+        """A new goal whose cell is in ``allowed`` (reachable, not given up), or None when the policy sees none."""
 
     @abc.abstractmethod
     def frontier_cells(self, observed: np.ndarray, predicted: np.ndarray, source: str) -> np.ndarray:
@@ -172,30 +166,19 @@ class ExplorationPolicy(abc.ABC):
 
     # ------------------------------------------------------------------ commitment
     def _set_goal(self, goal: FrontierGoal | None) -> None:
-        """Commit to ``goal`` (None: none left) and restart its timeout and blocked counters."""
+        """Commit to ``goal`` (None: none left)."""
         self._goal = goal
-        self._goal_steps = 0
-        self._blocked_steps = 0
 
     def _reconsider_goal(self, view: PlannerView, allowed: Callable[[], np.ndarray]) -> None:
         """Hook: a policy that re-selects while committed (e.g. when the prediction changed) may call
         :meth:`_set_goal` here; ``allowed()`` computes the allowed-cells mask on demand. Default: keep the goal."""
 
     def _review_goal(self, view: PlannerView, info: Mapping[str, Any]) -> None:
-        """Drop the goal when reached, reported unreachable, blocked, timed out or no longer valid."""
+        """Drop the goal when the env gave it up (reached, unreachable, timed out) or it is no longer valid."""
         goal = self._goal
         assert goal is not None
-        self._blocked_steps = self._blocked_steps + 1 if info.get("blocked", False) else 0
-        give_up = (
-            bool(info.get("goal_reached", False))
-            or bool(info.get("goal_unreachable", False))
-            or self._blocked_steps >= self.config.max_blocked_steps
-            or self._goal_steps >= self.config.goal_timeout_steps
-        )
-        if give_up:
-            self._blacklist_m.append(view.cell_centre_m(*goal.cell_rc))
-            self._goal = None
-        elif not self._goal_still_valid(view, goal):
+        given_up = any(bool(info.get(key, False)) for key in ("goal_given_up", "goal_reached", "goal_unreachable", "goal_timed_out"))
+        if given_up or not self._goal_still_valid(view, goal):
             self._goal = None
 
     def _goal_still_valid(self, view: PlannerView, goal: FrontierGoal) -> bool:
@@ -206,15 +189,13 @@ class ExplorationPolicy(abc.ABC):
         h, w = view.shape
         r0, c0 = max(int(members[:, 0].min()) - 1, 0), max(int(members[:, 1].min()) - 1, 0)
         r1, c1 = min(int(members[:, 0].max()) + 2, h), min(int(members[:, 1].max()) + 2, w)
-        mask = self.frontier_cells(view.observed[r0:r1, c0:c1], view.predicted[r0:r1, c0:c1], goal.source)
+        observed = view.observed[r0:r1, c0:c1]
+        mask = frontier_mask(observed) if goal.source == OPEN_REGION else self.frontier_cells(observed, view.predicted[r0:r1, c0:c1], goal.source)
         return bool(mask[members[:, 0] - r0, members[:, 1] - c0].any())
 
     def _allowed_mask(self, view: PlannerView) -> np.ndarray:
-        """Cells a new goal may take: reachable from the robot and outside every blacklist disc."""
-        allowed = reachable_mask(view.cost_weights, view.robot_cell)
-        if self._blacklist_m:
-            allowed &= ~discs_mask(view, self._blacklist_m, self.config.blacklist_radius_m)
-        return allowed
+        """Cells a new goal may take: reachable from the robot and not given up by the env."""
+        return goal_cells_allowed(view.cost_weights, view.robot_cell, view.given_up)
 
 
 # ---------------------------------------------------------------------- helpers shared by the policies
@@ -236,42 +217,21 @@ def planner_view_of(info: Mapping[str, Any]) -> PlannerView:
     return view
 
 
-def snap_goal_cell(centroid_rc: np.ndarray, members_rc: np.ndarray, allowed: np.ndarray, standable: np.ndarray) -> tuple[int, int] | None:
-    """The centroid's cell when allowed and standable, else the allowed member nearest the centroid (None if no member is allowed)."""
-    h, w = allowed.shape
-    r, c = int(math.floor(centroid_rc[0] + 0.5)), int(math.floor(centroid_rc[1] + 0.5))
-    if 0 <= r < h and 0 <= c < w and allowed[r, c] and standable[r, c]:
-        return r, c
-    ok = allowed[members_rc[:, 0], members_rc[:, 1]]
-    if not ok.any():
-        return None
-    candidates = members_rc[ok]
-    d2 = ((candidates - np.asarray(centroid_rc)[None, :]) ** 2).sum(axis=1)
-    best = candidates[int(np.argmin(d2))]
-    return int(best[0]), int(best[1])
+def nearest_open_frontier_goal(view: PlannerView, allowed: np.ndarray, min_region_cells: int, source: str = "observed") -> FrontierGoal | None:
+    """The frontier region of at least ``min_region_cells`` whose goal cell is nearest by path cost (None: none left).
 
-
-def observed_free(view: PlannerView) -> np.ndarray:
-    """(H, W) bool: cells observed FREE (the standable cells of observed-frontier policies)."""
-    return view.observed == FREE
-
-
-def region_goal_cells(
-    view: PlannerView, allowed: np.ndarray, min_region_cells: int, merge_radius_cells: int = 0
-) -> list[tuple[tuple[int, int], np.ndarray]]:
-    """For each observed frontier region of at least ``min_region_cells``: its snapped goal cell and members.
-
-    The goal cell is the region's centroid when that is reachable observed free space, else
-    the reachable member nearest the centroid; regions without a reachable member are left out.
-    ``merge_radius_cells`` is passed to :func:`frontier_regions`.
+    Nearest frontier's choice (Yamauchi 1997), and every policy's fallback with the env's
+    ``min_frontier_region_cells`` (:mod:`senseexpo_gym.core.completion`).
     """
-    regions = frontier_regions(view.observed, min_region_cells, merge_radius_cells)
-    if regions.count == 0:
-        return []
-    standable = observed_free(view)
-    out = []
-    for centroid, members in zip(regions.centroids_rc, regions.all_members_rc()):
-        cell = snap_goal_cell(centroid, members, allowed, standable)
-        if cell is not None:
-            out.append((cell, members))
-    return out
+    candidates = open_frontier_goals(view.observed, allowed, min_region_cells)
+    if not candidates:
+        return None
+    targets = np.array([cell for cell, _ in candidates], dtype=np.int64)
+    # Dijkstra settles cells in cost order: the first target settled is the path-nearest one.
+    field = path_cost_field_m(view.cost_weights, view.robot_cell, view.resolution_m, targets, stop_at_first_target=True)
+    costs = field[targets[:, 0], targets[:, 1]]
+    best = int(np.argmin(costs))
+    if not np.isfinite(costs[best]):
+        return None
+    cell, members = candidates[best]
+    return FrontierGoal(cell_rc=cell, members_rc=members, score=-float(costs[best]), source=source)

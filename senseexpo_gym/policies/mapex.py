@@ -2,7 +2,10 @@
 
 Two variants share the global prediction; ``MapExConfig.variant`` picks the scoring.
 
-**Global prediction (both variants).** The observed map is cut into non-overlapping
+**Global prediction (both variants).** A
+:class:`~senseexpo_gym.predictors.global_prediction.GlobalPredictionService` built from the
+policy's predictors and its config (``window_cells``, ``refresh_every_steps``, ``uncertainty``,
+``mc_dropout_samples``, ``cache_tiles``) cuts the observed map into non-overlapping
 ``window_cells`` tiles, encoded exactly as the env encodes predictor windows (3 binary
 channels free / uncertain / obstacle, :meth:`senseexpo_gym.core.belief.BeliefMap.local_window_into`),
 and every member of an ensemble of predictors predicts every tile. Per cell: the ensemble
@@ -12,21 +15,25 @@ mean and (population) variance of the occupancy probability; observed cells are 
 each tile's statistics are kept and a refresh re-predicts only the tiles whose observed
 content changed since the previous refresh (a tile's input depends on its own cells only,
 so the result is identical to re-predicting every tile with a deterministic predictor).
+With ``use_env_global_prediction=True`` the policy reads the env's shared service instead
+(``PlannerView.global_prediction``) whenever the view carries one, and may then be built
+without predictors of its own.
 
 **Uncertainty** (``uncertainty="auto"``; the method used is :attr:`MapExPolicy.uncertainty_method`
 and ``GlobalPrediction.method``): with two or more predictors, the ensemble variance
 (``"ensemble"``, MapEx's). With one, ``mc_dropout_samples`` Monte-Carlo dropout passes when
 the predictor wraps a torch module with dropout layers (the predictor itself or its ``model`` /
-``network`` / ``net`` / ``module`` attribute; dropout is forced on during these passes only),
-``"mc_dropout"``; otherwise (no torch, no dropout, e.g. the heuristic predictors) the Bernoulli
-variance ``p (1 - p)`` of the single prediction, ``"bernoulli"``.
+``network`` / ``net`` / ``module`` attribute; dropout is forced on during these passes only,
+its masks seeded from the episode seed), ``"mc_dropout"``; otherwise (no torch, no dropout,
+e.g. the heuristic predictors) the Bernoulli variance ``p (1 - p)`` of the single prediction,
+``"bernoulli"``.
 
 **variant="mapex"** (default; MapEx's ``visvarprob`` mode, "MapEx" in the paper):
 
 1. Frontier cells are observed FREE cells with an UNKNOWN cell among their 8 neighbours;
    8-connected regions of more than 10 cells (``min_region_cells`` = 11) are the candidates.
-   A region's goal is its member nearest the region's mean position (the nearest reachable,
-   non-blacklisted member when that one is not). When no such region is left, regions of at
+   A region's goal is its member nearest the region's mean position (the nearest reachable
+   member the env has not given up when that one is not). When no such region is left, regions of at
    least ``fallback_region_cells`` = 3 cells are the candidates (narrow corridors).
 2. Its information gain is the summed ensemble variance of the still-UNKNOWN cells of its
    *visibility region* on the mean prediction: ``num_beams`` = 250 rays from the goal cell out
@@ -41,8 +48,9 @@ variance ``p (1 - p)`` of the single prediction, ``"bernoulli"``.
 **variant="raycast"** (this package's earlier MapEx-style planner): frontier pieces of the
 library's 4-neighbour frontier within ``2 * merge_radius_m`` form one region (at least
 ``min_region_cells`` = 3 cells), goal = the snapped centroid; the gain is the summed variance of
-the unknown cells hit by the env's own lidar model (``num_beams`` beams) cast on the mean
-prediction; score = gain / path cost (``distance="straight_line"`` selectable).
+the unknown cells hit by the env's own lidar geometry (``num_beams`` beams over 360 degrees, the
+exact ray kernels of :mod:`senseexpo_gym.core.raycast` cast on the blocking mask of the mean
+prediction); score = gain / path cost (``distance="straight_line"`` selectable).
 
 **Ensemble.** MapEx's ensemble is 3 LaMa models trained on different subsets of the training
 floors. ``senseexpo-bench --mapex-predictor a.pt b.pt c.pt`` (or ``a.pt,b.pt,c.pt``) gives the
@@ -92,48 +100,58 @@ ensemble the fallback above is used and recorded.
 * Commitment: MapEx keeps its goal until the robot is within 1 m of it or it becomes
   impassable, and re-scores all frontiers each time. Here the shared commitment rule of
   :class:`~senseexpo_gym.policies.base.ExplorationPolicy` applies: a goal is also dropped when
-  none of its region's cells is a frontier any more, when the env reports it reached
-  (its own tolerance) or unreachable, after ``max_blocked_steps`` blocked steps or
-  ``goal_timeout_steps``; given-up goals are blacklisted (MapEx has no blacklist).
+  none of its region's cells is a frontier any more, and when the env gives it up (reached
+  within its own tolerance, unreachable, or ``goal_timeout_steps``); no new goal goes near a
+  given-up one (MapEx has no such memory).
+* End: MapEx ends the mission itself; here, as for every policy, the env's rule decides
+  (:mod:`senseexpo_gym.core.completion`), and with no candidate of its own the policy falls back
+  to the nearest region that rule still counts. ``fallback_region_cells=None`` therefore ends
+  MapEx only when the env is given MapEx's threshold too (``min_frontier_region_cells=11``).
 * Navigation: MapEx's A* (4-connected, distance-transform costs, unknown as free, 3-cell
   dilation) moves 3 path cells per step; here the env's navigator and robot model move.
 """
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass
-from typing import Any, Iterator, Sequence
+from typing import Any, Sequence
 
 import cv2
 import numba
 import numpy as np
 
-from senseexpo_gym.core.belief import BeliefMap, encode_window_into
+from senseexpo_gym.core import raycast
+from senseexpo_gym.core.completion import open_frontier_goals
 from senseexpo_gym.core.frontiers import frontier_mask, regions_of_mask
-from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, Pose
+from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN, Pose
 from senseexpo_gym.core.planner_view import PlannerView
+from senseexpo_gym.core.scan import BeamCast
 from senseexpo_gym.errors import ConfigError
-from senseexpo_gym.policies.base import ExplorationPolicy, FrontierGoal, FrontierRegionConfig, is_real, region_goal_cells
+from senseexpo_gym.policies.base import ExplorationPolicy, FrontierGoal, FrontierRegionConfig, is_real
 from senseexpo_gym.policies.path_costs import best_gain_per_cost
 from senseexpo_gym.policies.visibility import visible_unknown_sums
 from senseexpo_gym.predictors.base import Predictor
-from senseexpo_gym.sensors.lidar import Lidar, LidarConfig
+# The whole-map prediction lives in predictors/global_prediction.py; re-exported here for existing imports.
+from senseexpo_gym.predictors.global_prediction import (  # noqa: F401
+    TILE_BATCH,
+    TORCH_MODULE_ATTRIBUTES,
+    UNCERTAINTIES,
+    GlobalPrediction,
+    GlobalPredictionService,
+    dropout_layer_types,
+    resolve_uncertainty,
+)
+from senseexpo_gym.sensors.lidar import LidarConfig, beam_offsets_rad
 
-TORCH_MODULE_ATTRIBUTES = ("model", "network", "net", "module")
 #: ``MapExConfig.variant``: MapEx's own scoring, or this package's earlier raycast planner.
 VARIANTS = ("mapex", "raycast")
 #: ``MapExConfig.distance``: what divides the information gain.
 DISTANCES = ("straight_line", "path_cost")
-#: ``MapExConfig.uncertainty``: how the per-cell variance is obtained ("auto" picks as the module docstring says).
-UNCERTAINTIES = ("auto", "ensemble", "mc_dropout", "bernoulli")
 #: MapEx keeps frontier regions of more than 10 cells.
 MAPEX_MIN_REGION_CELLS = 11
 RAYCAST_MIN_REGION_CELLS = 3
 _VARIANT_DISTANCE = {"mapex": "straight_line", "raycast": "path_cost"}
 _VARIANT_MIN_REGION_CELLS = {"mapex": MAPEX_MIN_REGION_CELLS, "raycast": RAYCAST_MIN_REGION_CELLS}
-#: Tiles per predictor call (bounds the memory of a refresh on big maps).
-TILE_BATCH = 16
 
 
 @dataclass(frozen=True)
@@ -147,7 +165,8 @@ class MapExConfig(FrontierRegionConfig):
             (11, i.e. MapEx's "more than 10", for ``"mapex"``; 3 for ``"raycast"``).
         fallback_region_cells: ``"mapex"`` only: when no region of ``min_region_cells`` has a
             reachable goal, regions of at least this many cells are the candidates (MapEx ends
-            the mission there instead: None does so too, the policy is then done).
+            the mission there instead; None: no fallback of its own, the env's rule then decides,
+            see "End" in the module docstring).
         distance: ``"straight_line"`` or ``"path_cost"`` divides the gain; None = the variant's
             (straight line for ``"mapex"``, as MapEx; path cost for ``"raycast"``).
         uncertainty: ``"auto"``, ``"ensemble"`` (needs >= 2 predictors), ``"mc_dropout"`` (one torch
@@ -162,6 +181,10 @@ class MapExConfig(FrontierRegionConfig):
         min_distance_m: the distance that divides the gain is at least this (metres), so goals at the robot do not blow up.
         merge_radius_m: ``"raycast"`` only: frontier pieces within about twice this distance (metres)
             form one candidate.
+        use_env_global_prediction: read the env's shared global prediction (``PlannerView.global_prediction``)
+            whenever the view carries one, instead of the policy's own service (which is still used for
+            views without it); the policy may then be built without predictors. Default False: the
+            policy's own predictors, as MapEx.
     """
 
     min_region_cells: int | None = None
@@ -178,6 +201,7 @@ class MapExConfig(FrontierRegionConfig):
     sensor_range_m: float | None = None
     min_distance_m: float = 1.0
     merge_radius_m: float = 0.5
+    use_env_global_prediction: bool = False
 
     @property
     def region_cells(self) -> int:
@@ -200,7 +224,7 @@ class MapExConfig(FrontierRegionConfig):
             return f"must be None or one of {DISTANCES}"
         if name == "uncertainty" and value not in UNCERTAINTIES:
             return f"must be one of {UNCERTAINTIES}"
-        if name == "cache_tiles" and not isinstance(value, bool):
+        if name in ("cache_tiles", "use_env_global_prediction") and not isinstance(value, bool):
             return "must be a bool"
         if name in ("window_cells", "refresh_every_steps", "num_beams") and not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
             return "must be an integer >= 1"
@@ -215,42 +239,6 @@ class MapExConfig(FrontierRegionConfig):
         if name == "min_distance_m" and not (is_real(value) and value > 0):
             return "must be a positive number of metres"
         return super()._check(name, value)
-
-
-@dataclass(frozen=True, eq=False)
-class GlobalPrediction:
-    """Ensemble statistics over the whole map: mean occupancy and its variance, float32 (H, W).
-
-    ``tiles_predicted`` is how many tiles this refresh re-predicted (all of them without a tile cache).
-    """
-
-    mean: np.ndarray
-    variance: np.ndarray
-    step: int
-    method: str  # "ensemble", "mc_dropout" or "bernoulli"
-    tiles_predicted: int = 0
-
-
-def resolve_uncertainty(predictors: Sequence[Predictor], requested: str = "auto") -> str:
-    """The variance method ``MapExPolicy`` uses for these predictors ("ensemble", "mc_dropout" or "bernoulli").
-
-    A :class:`ConfigError` when ``requested`` cannot be honoured (an ensemble of one predictor,
-    MC dropout without a torch module with dropout, a fallback with several predictors).
-    """
-    if requested not in UNCERTAINTIES:
-        raise ConfigError(f"uncertainty must be one of {UNCERTAINTIES}, got {requested!r}")
-    if len(predictors) >= 2:
-        if requested not in ("auto", "ensemble"):
-            raise ConfigError(f"uncertainty {requested!r} needs a single predictor, got an ensemble of {len(predictors)}")
-        return "ensemble"
-    if requested == "ensemble":
-        raise ConfigError("uncertainty 'ensemble' needs at least two predictors (e.g. --mapex-predictor a.pt b.pt c.pt)")
-    has_dropout = _torch_module_with_dropout(predictors[0]) is not None
-    if requested == "mc_dropout" and not has_dropout:
-        raise ConfigError(f"uncertainty 'mc_dropout' needs a torch predictor with dropout layers, got {getattr(predictors[0], 'name', predictors[0])!r}")
-    if requested == "auto":
-        return "mc_dropout" if has_dropout else "bernoulli"
-    return requested
 
 
 def mapex_frontier_mask(observed: np.ndarray) -> np.ndarray:
@@ -286,25 +274,35 @@ class MapExPolicy(ExplorationPolicy):
 
     name = "mapex"
 
-    def __init__(self, predictors: Predictor | Sequence[Predictor], config: MapExConfig | None = None) -> None:
-        members = [predictors] if isinstance(predictors, Predictor) else list(predictors)
-        if not members or not all(isinstance(p, Predictor) for p in members):
-            raise ConfigError(f"MapExPolicy needs one Predictor or a non-empty sequence of them, got {predictors!r}")
-        self.predictors = members
+    def __init__(self, predictors: Predictor | Sequence[Predictor] | None, config: MapExConfig | None = None) -> None:
         config = config or MapExConfig()
-        #: The variance method in use: "ensemble", "mc_dropout" or "bernoulli".
-        self.uncertainty_method = resolve_uncertainty(members, config.uncertainty)
-        self.tiles_predicted_total = 0
+        members = [] if predictors is None else [predictors] if isinstance(predictors, Predictor) else list(predictors)
+        if not all(isinstance(p, Predictor) for p in members) or not (members or config.use_env_global_prediction):
+            raise ConfigError(f"MapExPolicy needs one Predictor or a non-empty sequence of them, got {predictors!r} "
+                              "(none only with use_env_global_prediction=True)")
+        self.predictors = members
+        #: The policy's own whole-map prediction (None when built without predictors: the env's is used).
+        self.prediction_service: GlobalPredictionService | None = None
+        if members:
+            self.prediction_service = GlobalPredictionService(
+                members, window_cells=config.window_cells, refresh_every_steps=config.refresh_every_steps,
+                uncertainty=config.uncertainty, mc_dropout_samples=config.mc_dropout_samples, cache_tiles=config.cache_tiles)
+        #: The variance method of the policy's own service: "ensemble", "mc_dropout" or "bernoulli" (None without one).
+        self.uncertainty_method = self.prediction_service.method if self.prediction_service is not None else None
         super().__init__(config)
 
     def reset(self, seed: int | None = None) -> None:
+        """Forget the episode; the own service's MC-dropout masks are seeded from ``seed`` (reproducible episodes)."""
         super().reset(seed)
+        #: The global prediction used at the latest goal selection (None before the first).
         self.prediction: GlobalPrediction | None = None
-        self._tile_cache: _TileCache | None = None
-        # MC dropout draws its masks from torch's generator seeded from (episode seed, draw number),
-        # so an episode is reproducible from its seed whatever else ran in the process.
-        self._dropout_seed = 0 if seed is None else int(seed)
-        self._dropout_draws = 0
+        if self.prediction_service is not None:
+            self.prediction_service.reset(seed)
+
+    @property
+    def tiles_predicted_total(self) -> int:
+        """Tiles the policy's own service predicted since construction (0 without one)."""
+        return self.prediction_service.tiles_predicted_total if self.prediction_service is not None else 0
 
     # ------------------------------------------------------------------ goal selection
     def select_goal(self, view: PlannerView, allowed: np.ndarray) -> FrontierGoal | None:
@@ -329,7 +327,7 @@ class MapExPolicy(ExplorationPolicy):
                 found = mapex_region_goals(view.observed, allowed, fallback)
             return found
         merge_cells = int(round(self.config.merge_radius_m / view.resolution_m))
-        return region_goal_cells(view, allowed, self.config.region_cells, merge_cells)
+        return open_frontier_goals(view.observed, allowed, self.config.region_cells, merge_cells)
 
     def best_target(self, view: PlannerView, prediction: GlobalPrediction, targets_rc: np.ndarray) -> tuple[int, float] | None:
         """(index, score) of the target maximising gain / max(distance, ``min_distance_m``), None when none is reachable.
@@ -355,81 +353,25 @@ class MapExPolicy(ExplorationPolicy):
 
     # ------------------------------------------------------------------ global prediction
     def global_prediction(self, view: PlannerView) -> GlobalPrediction:
-        """The cached ensemble mean / variance, refreshed when stale (see ``refresh_every_steps``) or for a new map."""
-        cached = self.prediction
-        if cached is None or cached.mean.shape != view.shape or view.step - cached.step >= self.config.refresh_every_steps or view.step < cached.step:
-            self.prediction = self._predict_global(view)
-        return self.prediction
-
-    def _predict_global(self, view: PlannerView) -> GlobalPrediction:
-        """A refresh: re-predict the tiles whose observed content changed (every tile without a valid cache)."""
-        observed = view.observed
-        origins = self._tile_origins(observed.shape)
-        s = self.config.window_cells
-        cache = self._tile_cache if self.config.cache_tiles else None
-        if cache is not None and cache.observed.shape == observed.shape:
-            changed = [i for i, (r0, c0) in enumerate(origins)
-                       if not np.array_equal(observed[r0 : r0 + s, c0 : c0 + s], cache.observed[r0 : r0 + s, c0 : c0 + s])]
-            mean, variance = cache.mean.copy(), cache.variance.copy()  # earlier GlobalPredictions stay as they were
+        """The whole-map mean / variance: the env's shared one (``use_env_global_prediction``) or the own service's, cached."""
+        if self.config.use_env_global_prediction and view.global_prediction is not None:
+            prediction = view.global_prediction()
+            if not isinstance(prediction, GlobalPrediction) or prediction.mean.shape != view.shape:
+                raise ConfigError(f"PlannerView.global_prediction must return a GlobalPrediction of shape {view.shape}, "
+                                  f"got {type(prediction).__name__} {getattr(getattr(prediction, 'mean', None), 'shape', '')}")
+        elif self.prediction_service is not None:
+            prediction = self.prediction_service.get(view.observed, view.step)
         else:
-            changed = list(range(len(origins)))
-            mean, variance = np.empty(observed.shape, np.float32), np.empty(observed.shape, np.float32)
-        for start in range(0, len(changed), TILE_BATCH):
-            batch = changed[start : start + TILE_BATCH]
-            tiles, _ = self._encode_tiles(observed, batch)
-            samples = self._sample(tiles)
-            for j, i in enumerate(batch):
-                self._write_tile(observed, origins[i], samples[:, j], mean, variance)
-        self.tiles_predicted_total += len(changed)
-        if self.config.cache_tiles:
-            self._tile_cache = _TileCache(observed.copy(), mean, variance)
-        return GlobalPrediction(mean, variance, view.step, self.uncertainty_method, len(changed))
-
-    def _sample(self, tiles: np.ndarray) -> np.ndarray:
-        """(K, n, S, S) float32 occupancy samples of the tiles: one per member, per dropout pass, or the single prediction."""
-        method = self.uncertainty_method
-        if method == "ensemble":
-            return np.stack([p(tiles) for p in self.predictors])
-        if method == "mc_dropout":
-            import torch
-
-            draw_seed = int(np.random.SeedSequence([self._dropout_seed, self._dropout_draws]).generate_state(1)[0])
-            self._dropout_draws += 1
-            with torch.random.fork_rng(devices=[]), _DropoutForcedOn(_torch_module_with_dropout(self.predictors[0])):
-                torch.manual_seed(draw_seed)  # inside fork_rng: the process's own torch stream is left as it was
-                return np.stack([self.predictors[0](tiles) for _ in range(self.config.mc_dropout_samples)])
-        return self.predictors[0](tiles)[None]
-
-    def _write_tile(self, observed: np.ndarray, origin: tuple[int, int], samples: np.ndarray, mean: np.ndarray, variance: np.ndarray) -> None:
-        """Mean / variance of one tile's (K, S, S) samples into the whole-map arrays; observed cells are certain."""
-        r0, c0 = origin
-        h, w = observed.shape
-        s = self.config.window_cells
-        hh, ww = min(s, h - r0), min(s, w - c0)
-        block = samples[:, :hh, :ww].astype(np.float64)
-        m = block.mean(axis=0)
-        v = block.var(axis=0) if self.uncertainty_method != "bernoulli" else m * (1.0 - m)
-        obs = observed[r0 : r0 + hh, c0 : c0 + ww]
-        m[obs == FREE] = 0.0
-        m[obs == OCCUPIED] = 1.0
-        v[obs != UNKNOWN] = 0.0
-        mean[r0 : r0 + hh, c0 : c0 + ww] = m
-        variance[r0 : r0 + hh, c0 : c0 + ww] = v
-
-    def _tile_origins(self, shape: tuple[int, int]) -> list[tuple[int, int]]:
-        s = self.config.window_cells
-        return [(r0, c0) for r0 in range(0, shape[0], s) for c0 in range(0, shape[1], s)]
+            raise ConfigError("MapExPolicy was built without predictors (use_env_global_prediction=True) and this "
+                              "PlannerView has no global_prediction: give the env a global prediction service or the policy predictors")
+        self.prediction = prediction
+        return prediction
 
     def _encode_tiles(self, observed: np.ndarray, indices: Sequence[int] | None = None) -> tuple[np.ndarray, list[tuple[int, int]]]:
-        """The (n, 3, S, S) predictor inputs of the tiles ``indices`` (row-major tile order; None = all) and their centres."""
-        s = self.config.window_cells
-        origins = self._tile_origins(observed.shape)
-        picked = origins if indices is None else [origins[i] for i in indices]
-        centres = [(r0 + s // 2, c0 + s // 2) for r0, c0 in picked]
-        tiles = np.empty((len(centres), 3, s, s), dtype=np.float32)
-        for tile, centre in zip(tiles, centres):
-            encode_window_into(observed, centre, tile)
-        return tiles, centres
+        """The own service's tile inputs (see :meth:`GlobalPredictionService.encode_tiles`)."""
+        if self.prediction_service is None:
+            raise ConfigError("MapExPolicy has no prediction service of its own (built without predictors)")
+        return self.prediction_service.encode_tiles(observed, indices)
 
     # ------------------------------------------------------------------ information gain
     def information_gains(self, view: PlannerView, prediction: GlobalPrediction, targets_rc: np.ndarray) -> np.ndarray:
@@ -447,38 +389,50 @@ class MapExPolicy(ExplorationPolicy):
         return (observed == OCCUPIED) | ((observed == UNKNOWN) & (prediction.mean >= self.config.occupied_threshold))
 
 
-@dataclass(frozen=True, eq=False)
-class _TileCache:
-    """The observed map at the last refresh and the whole-map statistics then (rewritten tile by tile)."""
-
-    observed: np.ndarray
-    mean: np.ndarray
-    variance: np.ndarray
-
 class _GainCaster:
-    """The env's lidar on the mean prediction: what each target cell would see, and the variance it would resolve."""
+    """The env's lidar geometry on the mean prediction: what each target cell would see, and the variance it would resolve.
+
+    Casts with the core ray kernels directly on the prediction's blocking mask (no ground-truth grid,
+    no belief map): the beams of a noise-free 360-degree lidar of ``num_beams`` beams and the
+    sensor range, marked on a scratch map, exactly as ``Lidar.scan_into`` marks a belief.
+    """
 
     def __init__(self, view: PlannerView, prediction: GlobalPrediction, config: MapExConfig) -> None:
         observed = view.observed
+        h, w = observed.shape
         blocks = (observed == OCCUPIED) | ((observed == UNKNOWN) & (prediction.mean >= config.occupied_threshold))
-        grid = OccupancyGrid(np.where(blocks, OCCUPIED, FREE).astype(np.uint8), view.resolution_m, view.origin_m,
-                             name="mapex-mean-prediction", source="mapex")
-        range_m = config.sensor_range_m or view.sensor_range_m
-        self.lidar = Lidar(LidarConfig(num_beams=config.num_beams, max_range_m=range_m), grid)
-        self.seen = BeliefMap.for_grid(grid, with_coverage=False)
-        self.rng = np.random.default_rng(0)  # the lidar is noise-free here: the generator is never drawn from
+        self.blocking = np.ones((h + 2, w + 2), dtype=np.uint8)  # padded: the one-cell border off the map blocks
+        self.blocking[1:-1, 1:-1] = blocks
+        lidar = LidarConfig(num_beams=config.num_beams, max_range_m=config.sensor_range_m or view.sensor_range_m)
+        self.range_m = lidar.max_range_m
+        self.offsets_rad = beam_offsets_rad(lidar)
+        self.offset_cos, self.offset_sin = np.cos(self.offsets_rad), np.sin(self.offsets_rad)
+        self.dropped = np.zeros(lidar.num_beams, dtype=np.bool_)
+        self.seen = np.full((h, w), UNKNOWN, dtype=np.uint8)  # scratch: cells the current cast crossed
+        self.scratch_probabilities = np.empty((h, w), dtype=np.float32)  # the kernel writes it; never read
+        self.no_coverage = np.zeros((h, w), dtype=np.bool_)
+        self.no_coverage.setflags(write=False)
         self.view = view
         self.variance = prediction.variance
 
     def gains(self, targets_rc: np.ndarray) -> np.ndarray:
         out = np.zeros(targets_rc.shape[0], dtype=np.float64)
+        frame = self.view.frame
         for i, (r, c) in enumerate(targets_rc):
-            self.seen.reset()
             x_m, y_m = self.view.cell_centre_m(int(r), int(c))
-            _, update = self.lidar.scan_into(self.seen, Pose(x_m, y_m, 0.0), self.rng)
-            if not update.window.is_empty:
+            pose = Pose(float(x_m), float(y_m), 0.0)
+            row0, col0 = frame.world_to_cell(pose.x_m, pose.y_m)
+            cast = BeamCast(frame, self.blocking, pose, row0, col0, self.offsets_rad, self.offset_cos, self.offset_sin,
+                            self.range_m, self.dropped)
+            stats = raycast.new_stats()
+            raycast.cast_and_mark_beams(*cast.geometry_arguments(), self.seen, self.scratch_probabilities, self.no_coverage,
+                                        0.5, stats, *cast.output_arguments())
+            if stats[raycast.STAT_NEW_OBSERVED] > 0:
+                r0, r1 = int(stats[raycast.STAT_ROW_MIN]), int(stats[raycast.STAT_ROW_MAX]) + 1
+                c0, c1 = int(stats[raycast.STAT_COL_MIN]), int(stats[raycast.STAT_COL_MAX]) + 1
                 # The variance is 0 on observed cells, so summing over every visible cell counts the unknown ones only.
-                out[i] = _sum_where_seen(self.seen.observed, self.variance, *update.window)
+                out[i] = _sum_where_seen(self.seen, self.variance, r0, r1, c0, c1)
+                self.seen[r0:r1, c0:c1] = UNKNOWN  # every cell the cast marked lies in its window
         return out
 
 
@@ -491,50 +445,3 @@ def _sum_where_seen(seen, values, r0, r1, c0, c1):  # pragma: no cover - compile
             if seen[r, c] != 1:  # UNKNOWN
                 total += values[r, c]
     return total
-
-
-def _torch_module_with_dropout(predictor: Predictor) -> Any | None:
-    """The torch module behind ``predictor`` when it has dropout layers with p > 0, else None.
-
-    A predictor can only wrap a torch module once torch is imported, so torch is not imported here.
-    """
-    torch = sys.modules.get("torch")
-    if torch is None:
-        return None
-    for candidate in (predictor, *(getattr(predictor, a, None) for a in TORCH_MODULE_ATTRIBUTES)):
-        if isinstance(candidate, torch.nn.Module) and any(
-            isinstance(m, dropout_layer_types(torch)) and m.p > 0 for m in candidate.modules()
-        ):
-            return candidate
-    return None
-
-
-def dropout_layer_types(torch: Any) -> tuple[type, ...]:
-    """torch's public dropout layer classes (the ones MC-dropout samples)."""
-    nn = torch.nn
-    return (nn.Dropout, nn.Dropout1d, nn.Dropout2d, nn.Dropout3d, nn.AlphaDropout, nn.FeatureAlphaDropout)
-
-
-class _DropoutForcedOn:
-    """Context manager: every dropout layer of ``module`` samples (train mode) on each forward, whatever ``eval()`` calls happen."""
-
-    def __init__(self, module: Any) -> None:
-        import torch
-
-        self._layers = [m for m in module.modules() if isinstance(m, dropout_layer_types(torch))]
-        self._handles: list[Any] = []
-
-    def __enter__(self) -> "_DropoutForcedOn":
-        self._was_training = [m.training for m in self._layers]
-        self._handles = [m.register_forward_pre_hook(_force_train) for m in self._layers]
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for handle in self._handles:
-            handle.remove()
-        for m, was in zip(self._layers, self._was_training):
-            m.train(was)
-
-
-def _force_train(module: Any, args: Iterator[Any]) -> None:
-    module.train(True)

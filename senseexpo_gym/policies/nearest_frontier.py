@@ -8,8 +8,7 @@ import numpy as np
 
 from senseexpo_gym.core.frontiers import frontier_mask
 from senseexpo_gym.core.planner_view import PlannerView
-from senseexpo_gym.policies.base import ExplorationPolicy, FrontierGoal, FrontierRegionConfig, region_goal_cells
-from senseexpo_gym.policies.path_costs import path_cost_field_m
+from senseexpo_gym.policies.base import ExplorationPolicy, FrontierGoal, FrontierRegionConfig, nearest_open_frontier_goal
 
 
 @dataclass(frozen=True)
@@ -26,18 +25,7 @@ class NearestFrontierPolicy(ExplorationPolicy):
         super().__init__(config or NearestFrontierConfig())
 
     def select_goal(self, view: PlannerView, allowed: np.ndarray) -> FrontierGoal | None:
-        candidates = region_goal_cells(view, allowed, self.config.min_region_cells)
-        if not candidates:
-            return None
-        targets = np.array([cell for cell, _ in candidates], dtype=np.int64)
-        # Dijkstra settles cells in cost order: the first target settled is the path-nearest one.
-        field = path_cost_field_m(view.cost_weights, view.robot_cell, view.resolution_m, targets, stop_at_first_target=True)
-        costs = field[targets[:, 0], targets[:, 1]]
-        best = int(np.argmin(costs))
-        if not np.isfinite(costs[best]):
-            return None
-        cell, members = candidates[best]
-        return FrontierGoal(cell_rc=cell, members_rc=members, score=-float(costs[best]), source="observed")
+        return nearest_open_frontier_goal(view, allowed, self.config.min_region_cells)
 
     def frontier_cells(self, observed: np.ndarray, predicted: np.ndarray, source: str) -> np.ndarray:
         return frontier_mask(observed)

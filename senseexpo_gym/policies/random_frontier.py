@@ -6,9 +6,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from senseexpo_gym.core.completion import open_frontier_goals
 from senseexpo_gym.core.frontiers import frontier_mask
 from senseexpo_gym.core.planner_view import PlannerView
-from senseexpo_gym.policies.base import ExplorationPolicy, FrontierGoal, FrontierRegionConfig, region_goal_cells
+from senseexpo_gym.policies.base import ExplorationPolicy, FrontierGoal, FrontierRegionConfig
 
 
 @dataclass(frozen=True)
@@ -25,7 +26,7 @@ class RandomFrontierPolicy(ExplorationPolicy):
         super().__init__(config or RandomFrontierConfig())
 
     def select_goal(self, view: PlannerView, allowed: np.ndarray) -> FrontierGoal | None:
-        candidates = region_goal_cells(view, allowed, self.config.min_region_cells)
+        candidates = open_frontier_goals(view.observed, allowed, self.config.min_region_cells)
         if not candidates:
             return None
         cell, members = candidates[int(self.rng.integers(len(candidates)))]

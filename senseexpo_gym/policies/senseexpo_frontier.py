@@ -17,6 +17,12 @@
 5. *Utility* ``U = gain / max(cost, min_cost_m)`` (``utility="ratio"``, the default: predicted
    free square metres per metre of travel) or ``U = gain - w * cost`` (``utility="difference"``,
    the paper's form); the goal is the argmax.
+   *Close-out*: when no reachable cluster is predicted to open ``closeout_gain_m2`` or more, the
+   prediction has nothing worth a detour left to show. What remains are remnants every explorer
+   must visit before the env calls exploration complete, among them the frontiers ``F`` leaves
+   out because a wall is predicted behind them; so the goal is then the nearest region of the
+   env's rule (:mod:`senseexpo_gym.core.completion`), as nearest frontier would choose, instead
+   of a tour by utility that criss-crosses the floor between far specks and never visits those.
 6. *Re-selection*: whenever the prediction updated since the goal was chosen
    (``PlannerView.prediction_count``), all clusters are scored again and the robot switches
    only when the best utility beats the current goal's by ``switch_margin`` (a fraction of the
@@ -42,11 +48,12 @@
 
 Termination follows the paper's text, not the algorithm's early return: exploration ends only
 when no frontier remains on the *observed* map. So when ``F`` is empty (or no cluster is
-reachable) the same scoring runs on the classic observed frontier (FREE next to UNKNOWN); only
-when that is empty too does the policy report exploration complete. algorithm1 clusters that
-fallback with ``min_samples = 1`` (every reachable observed frontier cell is a candidate);
-prediction_gain with ``dbscan_min_samples``, so that, like nearest frontier's
-``min_region_cells``, one- and two-cell specks left by beam gaps do not keep it driving forever.
+reachable) the same scoring runs on the classic observed frontier (FREE next to UNKNOWN).
+algorithm1 clusters that fallback with ``min_samples = 1`` (every reachable observed frontier
+cell is a candidate); prediction_gain with ``dbscan_min_samples``. When that is empty too, the
+shared fallback of :class:`~senseexpo_gym.policies.base.ExplorationPolicy` takes over; the env's
+rule (:mod:`senseexpo_gym.core.completion`: no frontier region of ``min_frontier_region_cells``
+the robot can reach and has not given up) decides when exploration is complete.
 
 Every free parameter of the default variant was tuned on procedural maps and KTH XML training
 floors only (``benchmarks/tune_senseexpo.py``; its sensitivity table is in
@@ -68,7 +75,9 @@ from senseexpo_gym.core.belief import PRED_FREE_BELOW, PRED_OBSTACLE_ABOVE
 from senseexpo_gym.core.frontiers import boundary_mask, frontier_mask
 from senseexpo_gym.core.grid import FREE, UNKNOWN
 from senseexpo_gym.core.planner_view import PlannerView
-from senseexpo_gym.policies.base import ExplorationPolicy, FrontierGoal, PolicyConfig, discs_mask, is_real, snap_goal_cell
+from senseexpo_gym.core.completion import snap_goal_cell
+from senseexpo_gym.policies.base import (
+    OPEN_REGION, ExplorationPolicy, FrontierGoal, PolicyConfig, discs_mask, is_real, nearest_open_frontier_goal)
 from senseexpo_gym.policies.path_costs import path_costs_to_m
 
 FREE_REGIONS = ("observed", "predicted")
@@ -109,6 +118,11 @@ class SenseExpoFrontierConfig(PolicyConfig):
             ``reselect_tabu_steps`` steps, that place is no re-selection candidate until those
             expire, so a prediction that flickers as the robot moves cannot make it shuttle between
             two goals (one switch back is still allowed).
+        closeout_gain_m2: prediction_gain only: when no reachable cluster's predicted gain reaches
+            this (m²), go to the nearest frontier region of the env's exploration-complete rule
+            instead (0 = never); see *Close-out* in the module docstring. 3 m² left T80 / T90 / T95
+            unchanged on the training maps and cut the steps to the episode's end from 1.75x to 1.42x
+            nearest frontier's (10 m² cut more, 1.32x, but cost 2.7 % at T90; tuning_sensitivity.md).
     """
 
     variant: str = "prediction_gain"
@@ -128,6 +142,7 @@ class SenseExpoFrontierConfig(PolicyConfig):
     reselect_tabu_steps: int = 100
     reselect_tabu_radius_m: float = 2.0
     reselect_tabu_after: int = 2
+    closeout_gain_m2: float = 3.0
 
     def _check(self, name: str, value: Any) -> str | None:
         if name == "variant" and value not in VARIANTS:
@@ -144,7 +159,7 @@ class SenseExpoFrontierConfig(PolicyConfig):
             return "must be a positive number of metres"
         if name == "dbscan_min_samples" and not (isinstance(value, int) and value >= 1):
             return "must be an integer >= 1"
-        if name in ("distance_weight_m2_per_m", "gain_weight_m2_per_m", "switch_margin") and not (is_real(value) and value >= 0):
+        if name in ("distance_weight_m2_per_m", "gain_weight_m2_per_m", "switch_margin", "closeout_gain_m2") and not (is_real(value) and value >= 0):
             return "must be a finite number >= 0"
         if name == "reselect_tabu_steps" and not (isinstance(value, int) and not isinstance(value, bool) and value >= 0):
             return "must be an integer >= 0"
@@ -309,6 +324,10 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
                 points = frontier_mask(view.observed)
             extra = current.cell_rc if current is not None and current.source == source else None
             clusters, extra_cost = self.score_by_gain(view, points, min_samples, allowed, standable, extra)
+            if source == "predicted" and self.closing_out(clusters):
+                if current is not None:  # re-selection while closing out: keep the goal
+                    return None, current_utility
+                return nearest_open_frontier_goal(view, allowed, view.min_frontier_region_cells, source=OPEN_REGION), current_utility
             if extra is not None and np.isfinite(extra_cost):
                 current_utility = self._current_utility(view, clusters, current, extra_cost)
             order = np.argsort(-clusters.utilities, kind="stable")
@@ -319,6 +338,14 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
                 return FrontierGoal(cell_rc=cell, members_rc=clusters.members_rc[k], score=float(clusters.utilities[k]),
                                     source=source), current_utility
         return None, current_utility
+
+    def closing_out(self, clusters: FrontierClusters) -> bool:
+        """True when reachable predicted-frontier clusters exist but none is predicted to open ``closeout_gain_m2``."""
+        threshold = self.config.closeout_gain_m2
+        if threshold <= 0 or clusters.gains_m2 is None:
+            return False
+        reachable = np.isfinite(clusters.costs_m)
+        return bool(reachable.any()) and float(clusters.gains_m2[reachable].max()) < threshold
 
     def _current_utility(self, view: PlannerView, clusters: FrontierClusters, current: FrontierGoal, cost_m: float) -> float:
         """The current goal's utility now: the gain of the cluster holding most of its still-frontier members."""

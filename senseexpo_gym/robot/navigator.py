@@ -13,7 +13,8 @@ physically. It replans only when
 ``replan_count`` counts the A* searches, so a test can check the navigator does not plan
 every step. A goal that cannot be reached stays unreachable until a goal in another cell
 is set (or :meth:`Navigator.clear_goal` is called); so does a goal after
-``max_consecutive_blocked`` blocked steps in a row.
+``max_consecutive_blocked`` blocked steps in a row. A goal commanded for ``goal_timeout_steps``
+steps is reported *timed out* (the env then gives it up, :mod:`senseexpo_gym.core.completion`).
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ class NavigatorConfig:
     escape_radius_m: float = 0.4
     escape_weight: float = DEFAULT_ESCAPE_WEIGHT
     max_consecutive_blocked: int = 3
+    goal_timeout_steps: int = 400
     smooth_path: bool = True
 
     def __post_init__(self) -> None:
@@ -52,9 +54,10 @@ class NavigatorConfig:
         weight = self.escape_weight
         if isinstance(weight, bool) or not isinstance(weight, (int, float)) or not math.isfinite(weight) or weight < 1:
             raise ConfigError(f"NavigatorConfig.escape_weight must be a finite number >= 1, got {weight!r}")
-        blocked = self.max_consecutive_blocked
-        if isinstance(blocked, bool) or not isinstance(blocked, int) or blocked < 1:
-            raise ConfigError(f"NavigatorConfig.max_consecutive_blocked must be an integer >= 1, got {blocked!r}")
+        for name in ("max_consecutive_blocked", "goal_timeout_steps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"NavigatorConfig.{name} must be an integer >= 1, got {value!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,6 +72,8 @@ class NavigationStep:
         goal_reached: the robot is within ``goal_tolerance_m`` of the goal, or of the
             nearest passable cell the goal was snapped to.
         goal_unreachable: no path exists on the belief (or the robot was blocked too often).
+        goal_timed_out: the goal has been commanded for ``goal_timeout_steps`` steps (this one included).
+        goal_cell: (row, col) of the goal's cell, None without a goal.
         replanned: an A* search ran this step.
         remaining_path_xy_m: (K, 2) world points from the robot through the remaining
             waypoints (empty when there is no path), for rendering.
@@ -82,6 +87,8 @@ class NavigationStep:
     goal_unreachable: bool
     replanned: bool
     remaining_path_xy_m: np.ndarray
+    goal_timed_out: bool = False
+    goal_cell: tuple[int, int] | None = None
 
 
 class Navigator:
@@ -134,6 +141,7 @@ class Navigator:
         self._goal_snapped = False
         self._unreachable = False
         self._consecutive_blocked = 0
+        self._goal_steps = 0
         self._replan_needed = False
         self._drop_path()
 
@@ -188,6 +196,7 @@ class Navigator:
         self.note_belief_change(observed, changed_window)
         if self._goal_xy is None:
             return self._report(0.0, False, False, False)
+        self._goal_steps += 1
         if self._goal_reached():
             self._drop_path()
             return self._report(0.0, False, False, False)
@@ -319,4 +328,6 @@ class Navigator:
             goal_unreachable=self._unreachable,
             replanned=bool(replanned),
             remaining_path_xy_m=remaining,
+            goal_timed_out=self._goal_xy is not None and self._goal_steps >= self.config.goal_timeout_steps,
+            goal_cell=self._goal_cell,
         )

@@ -1,0 +1,115 @@
+"""When exploration is complete: the one rule the env terminates on and every policy falls back to.
+
+A frontier region (8-connected observed FREE cells next to UNKNOWN, :mod:`senseexpo_gym.core.frontiers`)
+is *open* when it has at least ``min_region_cells`` cells and a goal cell the robot can drive to that
+is not *given up*. A place is given up once the robot reached a goal there, could not reach it or
+timed out on it: frontier cells still left within ``give_up_radius_m`` of it are ones the lidar could
+not clear from there (beam gaps, glancing angles), and going back would not clear them either.
+
+Exploration is complete when no open region is left. The env terminates on this rule
+(``info["exploration_complete"]``), and every policy's last resort is the nearest open region
+(:class:`~senseexpo_gym.policies.base.ExplorationPolicy`), so all policies end by the same
+definition: none stops while the env still sees work, none runs on after the env sees none.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from senseexpo_gym.core.frontiers import frontier_regions
+from senseexpo_gym.core.grid import FREE
+from senseexpo_gym.core.reachability import reachable_mask
+from senseexpo_gym.errors import ConfigError
+
+#: The smallest frontier region that counts as work left (cells): one- and two-cell specks are beam gaps.
+MIN_FRONTIER_REGION_CELLS = 3
+
+
+def snap_goal_cell(centroid_rc: np.ndarray, members_rc: np.ndarray, allowed: np.ndarray, standable: np.ndarray) -> tuple[int, int] | None:
+    """The centroid's cell when allowed and standable, else the allowed member nearest the centroid (None if no member is allowed)."""
+    h, w = allowed.shape
+    r, c = int(math.floor(centroid_rc[0] + 0.5)), int(math.floor(centroid_rc[1] + 0.5))
+    if 0 <= r < h and 0 <= c < w and allowed[r, c] and standable[r, c]:
+        return r, c
+    ok = allowed[members_rc[:, 0], members_rc[:, 1]]
+    if not ok.any():
+        return None
+    candidates = members_rc[ok]
+    d2 = ((candidates - np.asarray(centroid_rc)[None, :]) ** 2).sum(axis=1)
+    best = candidates[int(np.argmin(d2))]
+    return int(best[0]), int(best[1])
+
+
+def open_frontier_goals(
+    observed: np.ndarray, allowed: np.ndarray, min_region_cells: int = MIN_FRONTIER_REGION_CELLS, merge_radius_cells: int = 0
+) -> list[tuple[tuple[int, int], np.ndarray]]:
+    """For each frontier region of at least ``min_region_cells`` with a goal in ``allowed``: (goal cell, members).
+
+    The goal cell is the region's centroid when that is allowed observed FREE space, else the
+    allowed member nearest the centroid; regions without one are left out. ``merge_radius_cells``
+    is passed to :func:`~senseexpo_gym.core.frontiers.frontier_regions`.
+    """
+    regions = frontier_regions(observed, min_region_cells, merge_radius_cells)
+    if regions.count == 0:
+        return []
+    standable = np.asarray(observed) == FREE
+    out = []
+    for centroid, members in zip(regions.centroids_rc, regions.all_members_rc()):
+        cell = snap_goal_cell(centroid, members, allowed, standable)
+        if cell is not None:
+            out.append((cell, members))
+    return out
+
+
+def goal_cells_allowed(cost_weights: np.ndarray, robot_rc: tuple[int, int], given_up: np.ndarray | None) -> np.ndarray:
+    """(H, W) bool: cells a goal may take, reachable from the robot and not given up."""
+    allowed = reachable_mask(cost_weights, robot_rc)
+    if given_up is not None:
+        allowed &= ~np.asarray(given_up, dtype=bool)
+    return allowed
+
+
+def exploration_complete(
+    observed: np.ndarray,
+    cost_weights: np.ndarray,
+    robot_rc: tuple[int, int],
+    given_up: np.ndarray | None = None,
+    min_region_cells: int = MIN_FRONTIER_REGION_CELLS,
+) -> bool:
+    """True when no open frontier region is left (see the module docstring)."""
+    allowed = goal_cells_allowed(cost_weights, robot_rc, given_up)
+    return not open_frontier_goals(observed, allowed, min_region_cells)
+
+
+class GivenUpPlaces:
+    """The cells within ``radius_m`` of every goal given up this episode (reached, unreachable or timed out).
+
+    The env owns one and marks it; planners read :attr:`mask` through the planner view.
+    """
+
+    def __init__(self, shape: tuple[int, int], resolution_m: float, radius_m: float) -> None:
+        if not (math.isfinite(radius_m) and radius_m >= 0):
+            raise ConfigError(f"give-up radius must be a finite number of metres >= 0, got {radius_m!r}")
+        self._mask = np.zeros(shape, dtype=np.uint8)
+        self.radius_cells = int(round(radius_m / resolution_m))
+        self.count = 0
+
+    def reset(self) -> None:
+        """Forget every place (a new episode)."""
+        self._mask.fill(0)
+        self.count = 0
+
+    def give_up(self, cell_rc: tuple[int, int]) -> None:
+        """Mark the disc of ``radius_cells`` around ``cell_rc`` (0 = the cell itself)."""
+        cv2.circle(self._mask, (int(cell_rc[1]), int(cell_rc[0])), self.radius_cells, 1, thickness=-1)
+        self.count += 1
+
+    @property
+    def mask(self) -> np.ndarray:
+        """(H, W) bool, read-only: True within the radius of a given-up goal."""
+        view = self._mask.view(bool)
+        view.setflags(write=False)
+        return view
