@@ -139,3 +139,15 @@ def test_every_policy_ends_on_the_envs_rule_on_a_real_training_floor(name):
     assert exploration_complete(view.observed, view.cost_weights, view.robot_cell, view.given_up, view.min_frontier_region_cells)
     assert last["coverage"] > 0.95
     env.close()
+
+
+def test_the_fast_check_agrees_with_the_goals_the_policies_fall_back_to():
+    """open_frontier_exists (the env's check) is exactly bool(open_frontier_goals) (the policies' fallback)."""
+    from senseexpo_gym.core.completion import open_frontier_exists
+
+    rng = np.random.default_rng(0)
+    for trial in range(40):
+        observed = rng.choice(np.array([FREE, UNKNOWN, OCCUPIED], np.uint8), size=(30, 30), p=[0.6, 0.3, 0.1])
+        allowed = rng.random((30, 30)) < rng.choice([0.0, 0.02, 0.2, 0.9])
+        for min_cells in (1, 3, 8):
+            assert open_frontier_exists(observed, allowed, min_cells) == bool(open_frontier_goals(observed, allowed, min_cells)), (trial, min_cells)

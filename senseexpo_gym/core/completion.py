@@ -64,6 +64,20 @@ def open_frontier_goals(
     return out
 
 
+def open_frontier_exists(observed: np.ndarray, allowed: np.ndarray, min_region_cells: int = MIN_FRONTIER_REGION_CELLS) -> bool:
+    """``bool(open_frontier_goals(observed, allowed, min_region_cells))``, without building every region's goal."""
+    regions = frontier_regions(observed, min_region_cells)
+    if regions.count == 0:
+        return False
+    if np.any(allowed & (regions.labels >= 0)):  # a member the robot may stand on
+        return True
+    h, w = allowed.shape
+    cells = np.floor(regions.centroids_rc + 0.5).astype(np.int64)  # else a centroid on allowed observed FREE space
+    inside = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
+    r, c = cells[inside, 0], cells[inside, 1]
+    return bool(np.any(allowed[r, c] & (np.asarray(observed)[r, c] == FREE)))
+
+
 def goal_cells_allowed(cost_weights: np.ndarray, robot_rc: tuple[int, int], given_up: np.ndarray | None) -> np.ndarray:
     """(H, W) bool: cells a goal may take, reachable from the robot and not given up."""
     allowed = reachable_mask(cost_weights, robot_rc)
@@ -81,7 +95,7 @@ def exploration_complete(
 ) -> bool:
     """True when no open frontier region is left (see the module docstring)."""
     allowed = goal_cells_allowed(cost_weights, robot_rc, given_up)
-    return not open_frontier_goals(observed, allowed, min_region_cells)
+    return not open_frontier_exists(observed, allowed, min_region_cells)
 
 
 class GivenUpPlaces:

@@ -111,6 +111,8 @@ class ExplorationEnv(gym.Env):
         self._navigator = Navigator(self._body, self._costmap, NavigatorConfig(
             goal_tolerance_m=self.config.goal_tolerance_m, goal_timeout_steps=self.config.goal_timeout_steps))
         self._given_up = GivenUpPlaces(grid.shape, grid.resolution_m, self.config.give_up_radius_m)
+        self._last_given_up_cell: tuple[int, int] | None = None
+        self._last_check: tuple[tuple, bool] | None = None  # (what the rule read, its answer)
         self._navigator.reset(start, self._belief.observed)
         self._frontiers = FrontierTracker(grid.shape)
         self._metrics = ExplorationMetrics(grid)
@@ -141,8 +143,10 @@ class ExplorationEnv(gym.Env):
         self._collisions += int(nav.collided)
         self._step_count += 1
         goal_given_up = nav.goal_cell is not None and (nav.goal_reached or nav.goal_unreachable or nav.goal_timed_out)
-        if goal_given_up:
+        newly_given_up = goal_given_up and nav.goal_cell != self._last_given_up_cell
+        if newly_given_up:  # a goal commanded again after it was given up is not marked again
             self._given_up.give_up(nav.goal_cell)
+            self._last_given_up_cell = nav.goal_cell
 
         new_coverage_cells = self._sense()
         if self._step_count % self.config.predict_every_steps == 0:
@@ -179,10 +183,16 @@ class ExplorationEnv(gym.Env):
         if self._frontiers.count == 0:
             return True
         due = self._step_count % self.config.frontier_check_every_steps == 0
-        if due or goal_given_up:
-            return exploration_complete(self._belief.observed, self._costmap.weights, self._robot_cell(),
-                                        self._given_up.mask, self.config.min_frontier_region_cells)
-        return False
+        if not (due or goal_given_up):
+            return False
+        # The rule reads the observed map (changed only when cells become observed: the cost map follows it), the
+        # given-up places and the robot's cell; an agent that keeps commanding a given-up goal asks the same again.
+        key = (self._belief.observed_cells, self._given_up.count, self._robot_cell())
+        if self._last_check is None or self._last_check[0] != key:
+            answer = exploration_complete(self._belief.observed, self._costmap.weights, key[2],
+                                          self._given_up.mask, self.config.min_frontier_region_cells)
+            self._last_check = (key, answer)
+        return self._last_check[1]
 
     # ------------------------------------------------------------------ helpers
     def _start_pose(self, grid: OccupancyGrid, options: dict[str, Any]) -> Pose:
