@@ -5,6 +5,9 @@
 The policy sees the Dict observation (local observed window, local prediction, overview,
 pose) and outputs a goal in [-1, 1]^2; the env drives there with its A* navigator and pays
 the newly observed area in m^2. Small windows keep it CPU-friendly.
+
+For the frontier-choice env (MaskablePPO over the top-K candidate goals) with vectorised envs,
+checkpoints and resume, use ``senseexpo-train-rl`` (``--algo ppo`` trains this baseline there too).
 """
 
 from __future__ import annotations

@@ -35,11 +35,16 @@ ALLOWED: dict[str, set[str]] = {
     "predictors": {"core", "errors", "atomic"},
     "policies": {"core", "errors", "metrics", "predictors", "sensors", "robot"},
     "envs": {"core", "errors", "atomic", "generators", "loaders", "metrics", "predictors", "robot", "sensors"},
+    # Learned goal selectors (added with the frontier-choice env): the macro-step env composes the env (envs) with the
+    # planners' candidate goals (policies), neither of which may import the other, so it sits above both; evaluation
+    # runs its trained models (rl:PATH) and research trains them. envs/registration.py names its env class by entry
+    # point string only (an id registered with Gymnasium, no import).
+    "rl": {"core", "errors", "envs", "loaders", "policies"},
     "<root>": {"core", "envs", "errors"},
     "cli_common": {"errors", "predictors"},
-    "evaluation": {"<root>", "atomic", "cli_common", "core", "envs", "errors", "loaders", "metrics", "policies", "predictors"},
+    "evaluation": {"<root>", "atomic", "cli_common", "core", "envs", "errors", "loaders", "metrics", "policies", "predictors", "rl"},
     "research": {"<root>", "atomic", "cli_common", "core", "envs", "errors", "evaluation", "generators", "loaders", "metrics",
-                 "policies", "predictors", "robot", "sensors"},
+                 "policies", "predictors", "rl", "robot", "sensors"},
 }
 
 

@@ -11,9 +11,14 @@ thinks in cells never needs to know which type the env uses:
   top; no round trip through metres. The space has one shape for every map, bounded by
   ``max_side_cells`` (default 4096); a cell beyond the current map's edge is clamped onto
   the map's border cells, as the normalised type keeps +-1 inside the corner cells.
+* ``frontier_choice``: ``Discrete(num_candidates)`` (default 16), the slot of one of the
+  candidate goals last offered with :meth:`FrontierChoiceGoal.offer` (the frontier-choice env
+  ``SenseExpo-FrontierChoice-v0``, :mod:`senseexpo_gym.rl.frontier_choice`, offers them each
+  decision). An empty slot, or any slot before an offer, is refused with an :class:`ActionError`
+  naming it; the space's ``sample()`` draws among the slots offered.
 
-New types register with :func:`register_action_type` (the frontier-choice action of the RL
-env is one), without touching the env.
+New types register with :func:`register_action_type` (``frontier_choice`` is one), without
+touching the env.
 """
 
 from __future__ import annotations
@@ -108,6 +113,106 @@ class CellGoal(ActionType):
         return np.array(frame.cell_of(x_m, y_m), dtype=np.int64)
 
 
+class CandidateSlots(spaces.Discrete):
+    """``Discrete(n)`` whose ``sample()`` without a mask draws among the slots valid now (``valid``, set by the offer).
+
+    So a random agent (or an env checker) never sends an empty slot; ``sample(mask=...)`` and
+    ``sample(probability=...)`` work as for :class:`gymnasium.spaces.Discrete`. Before any offer
+    every slot counts as valid.
+    """
+
+    def __init__(self, n: int, seed: int | np.random.Generator | None = None) -> None:
+        super().__init__(n, seed=seed)
+        self.valid = np.ones(int(n), dtype=bool)
+
+    def sample(self, mask: np.ndarray | None = None, probability: np.ndarray | None = None) -> np.int64:
+        if mask is None and probability is None and self.valid.any() and not self.valid.all():
+            mask = self.valid.astype(np.int8)
+        return super().sample(mask=mask, probability=probability)
+
+
+class FrontierChoiceGoal(ActionType):
+    """``frontier_choice``: the slot (``Discrete(num_candidates)``) of an offered candidate goal cell.
+
+    Whoever builds the candidates (the frontier-choice env) calls :meth:`offer` with their goal
+    cells and the mask of filled slots before each decision; the env then decodes a slot to the
+    centre of its cell, as ``goal_cell`` does. The offer persists until the next one, so the
+    same slot keeps commanding the same goal over the time steps of one macro step.
+    """
+
+    name = "frontier_choice"
+
+    def __init__(self, num_candidates: int = 16) -> None:
+        if isinstance(num_candidates, bool) or not isinstance(num_candidates, (int, np.integer)) or num_candidates < 1:
+            raise ConfigError(f"action frontier_choice: num_candidates must be an integer >= 1, got {num_candidates!r}")
+        self.num_candidates = int(num_candidates)
+        self._slots = CandidateSlots(self.num_candidates)
+        self._goal_cells = np.full((self.num_candidates, 2), -1, dtype=np.int64)
+        self._valid = np.zeros(self.num_candidates, dtype=bool)
+        self._offered = False
+
+    def space(self) -> CandidateSlots:
+        return self._slots
+
+    def offer(self, goal_cells_rc: np.ndarray, valid: np.ndarray) -> None:
+        """Offer the candidates of the next decision: (K, 2) int goal cells and the (K,) bool mask of filled slots."""
+        cells = np.asarray(goal_cells_rc)
+        mask = np.asarray(valid, dtype=bool)
+        k = self.num_candidates
+        if cells.shape != (k, 2) or mask.shape != (k,):
+            raise ConfigError(f"frontier_choice offer needs goal cells of shape ({k}, 2) and a mask of shape ({k},), "
+                              f"got {cells.shape} and {mask.shape}")
+        if np.any(cells[mask] < 0):
+            raise ConfigError("frontier_choice offer: a valid slot must hold a goal cell (row, col >= 0)")
+        self._goal_cells[:] = cells
+        self._valid[:] = mask
+        self._slots.valid[:] = mask
+        self._offered = True
+
+    @property
+    def valid(self) -> np.ndarray:
+        """(K,) bool copy: the slots of the current offer that hold a candidate (all False before the first offer)."""
+        return self._valid.copy()
+
+    def slot_of(self, action: Any) -> int:
+        """The slot ``action`` names, or an :class:`ActionError` naming it when it is no integer, out of range or empty."""
+        a = np.asarray(action)
+        if a.shape == (1,):
+            a = a.reshape(())
+        if a.shape != () or a.dtype == np.bool_ or not np.issubdtype(a.dtype, np.integer):
+            raise ActionError(f"a frontier_choice action must be one integer slot in [0, {self.num_candidates}), got {action!r}")
+        slot = int(a)
+        if not 0 <= slot < self.num_candidates:
+            raise ActionError(f"frontier_choice slot {slot} is out of range: the space is Discrete({self.num_candidates})")
+        if not self._offered:
+            raise ActionError(f"frontier_choice slot {slot}: no candidate goals were offered yet (the frontier-choice env "
+                              "offers them at reset and after each macro step; see FrontierChoiceGoal.offer)")
+        if not self._valid[slot]:
+            filled = np.flatnonzero(self._valid).tolist()
+            raise ActionError(f"frontier_choice slot {slot} is empty (masked): the valid slots now are {filled}; "
+                              "read action_masks() (MaskablePPO does) before choosing")
+        return slot
+
+    def goal_xy_m(self, action: Any, frame: GridFrame) -> tuple[float, float]:
+        row, col = (int(v) for v in self._goal_cells[self.slot_of(action)])
+        height, width = frame.shape
+        if not (row < height and col < width):
+            raise ActionError(f"frontier_choice: the offered goal cell ({row}, {col}) lies off the {height} x {width} map")
+        return frame.cell_centre_m(row, col)
+
+    def action_for_cell(self, frame: GridFrame, row: float, col: float) -> np.ndarray:
+        cell = np.array([int(np.floor(row)), int(np.floor(col))], dtype=np.int64)
+        hits = np.flatnonzero(self._valid & np.all(self._goal_cells == cell[None, :], axis=1))
+        if hits.size == 0:
+            raise ActionError(f"frontier_choice can command only an offered candidate goal; cell ({cell[0]}, {cell[1]}) is none "
+                              f"of the {int(self._valid.sum())} offered")
+        return np.asarray(int(hits[0]), dtype=np.int64)
+
+    def action_for_world(self, frame: GridFrame, x_m: float, y_m: float) -> np.ndarray:
+        row, col = frame.cell_of(x_m, y_m)
+        return self.action_for_cell(frame, row, col)
+
+
 ACTION_TYPES: dict[str, Callable[..., ActionType]] = {}
 
 
@@ -147,3 +252,4 @@ def _numeric_pair(action: Any) -> np.ndarray:
 
 register_action_type(NormalisedGoal.name, NormalisedGoal)
 register_action_type(CellGoal.name, CellGoal)
+register_action_type(FrontierChoiceGoal.name, FrontierChoiceGoal)

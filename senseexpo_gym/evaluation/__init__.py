@@ -12,11 +12,12 @@ from senseexpo_gym.evaluation.results import (
 from senseexpo_gym.evaluation.runner import (
     EvaluationConfig, MapSpec, PolicySpec, collection_maps, evaluate, parse_map_spec, procedural_maps, run_episode,
 )
+from senseexpo_gym.evaluation.learned import policy_spec
 from senseexpo_gym.evaluation.sweep import Sweep, expand_grid, load_sweep
 
 __all__ = [
     "COVERAGE_THRESHOLDS", "SCHEMA_VERSION", "TERMINATIONS", "EpisodeKey", "EpisodeRecord", "EpisodeSummary",
     "EvaluationResult", "EvaluationConfig", "MapSpec", "PolicySpec", "collection_maps", "evaluate", "parse_map_spec",
     "procedural_maps", "run_episode", "EpisodeExecutor", "LocalProcessExecutor", "RayExecutor", "make_executor",
-    "Sweep", "expand_grid", "load_sweep",
+    "Sweep", "expand_grid", "load_sweep", "policy_spec",
 ]

@@ -7,6 +7,7 @@ Examples::
     senseexpo-bench --maps procedural:house:5 --policies nearest_frontier senseexpo_frontier --seeds 0 1 2
     senseexpo-bench --maps kth --sweep grid.yaml --backend ray --workers 8      # a parameter sweep on a local Ray instance
     senseexpo-bench --maps kth --backend ray --address 10.0.0.5:6379            # on a running Ray cluster
+    senseexpo-bench --maps kth --policies nearest_frontier senseexpo_frontier rl:runs/rl/model.zip   # a trained selector
 
 Re-running with the same ``--out`` resumes: an episode whose fingerprint still matches (code,
 env and policy configs, checkpoint contents, start, seed) is loaded, not recomputed; the rest is
@@ -27,6 +28,7 @@ from senseexpo_gym.cli_common import OneLineArgumentParser, check_predictor_spec
 from senseexpo_gym.errors import ConfigError
 from senseexpo_gym.evaluation.executor import BACKENDS, RAY_INSTALL_HINT, check_backend, probe_head
 from senseexpo_gym.evaluation.fingerprint import describe_code
+from senseexpo_gym.evaluation.learned import is_rl_policy, policy_spec
 from senseexpo_gym.evaluation.plots import plot_all
 from senseexpo_gym.evaluation.runner import EvaluationConfig, MapSpec, PolicySpec, env_config_for, evaluate, parse_map_spec, procedural_maps
 from senseexpo_gym.policies import POLICY_NAMES
@@ -140,7 +142,7 @@ def policies_and_seeds(args: argparse.Namespace) -> tuple[list[PolicySpec], list
     from senseexpo_gym.evaluation.sweep import load_sweep
 
     if args.sweep is None:
-        return [PolicySpec(name) for name in (args.policies or POLICY_NAMES)], list(args.seeds or [0])
+        return [policy_spec(name) for name in (args.policies or POLICY_NAMES)], list(args.seeds or [0])
     if args.policies is not None:
         raise ConfigError(f"--sweep {args.sweep} and --policies: give one of them (the sweep file names its policies)")
     sweep = load_sweep(args.sweep)
@@ -149,11 +151,21 @@ def policies_and_seeds(args: argparse.Namespace) -> tuple[list[PolicySpec], list
     return sweep.policies, list(args.seeds or sweep.seeds or [0])
 
 
+def policy_name(value: str) -> str:
+    """``--policies`` values: a registered policy or ``rl:PATH`` (the model file is checked later, with the other inputs)."""
+    if value in POLICY_NAMES or is_rl_policy(value):
+        return value
+    choices = ", ".join(repr(name) for name in POLICY_NAMES)
+    raise argparse.ArgumentTypeError(f"invalid choice: {value!r} (choose from {choices}, or rl:PATH for a trained model zip)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``senseexpo-bench`` argument parser (a bad flag or value: one line on stderr, exit status 2)."""
     parser = OneLineArgumentParser(prog=PROG, description="Run the SenseExpo exploration benchmark.")
     parser.add_argument("--maps", nargs="+", help="map specs: 'procedural[:PRESET[:COUNT]]', a collection (kth, mrpb, houseexpo, ...) or map paths; none = --quick")
-    parser.add_argument("--policies", nargs="+", default=None, choices=POLICY_NAMES, help="policies to compare (default: all)")
+    parser.add_argument("--policies", nargs="+", default=None, metavar="POLICY", type=policy_name,
+                        help=f"policies to compare: {', '.join(POLICY_NAMES)} (default: all of them), or rl:PATH, a trained "
+                             "stable-baselines3 model zip (senseexpo-train-rl; frontier-choice or continuous-goal)")
     parser.add_argument("--sweep", default=None, metavar="FILE",
                         help="a YAML parameter grid (read with PyYAML; JSON works too) instead of --policies: "
                              "'policies: {senseexpo_frontier: {switch_margin: [0.0, 0.2]}, nearest_frontier: {}}' and optionally "

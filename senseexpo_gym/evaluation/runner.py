@@ -206,8 +206,10 @@ def evaluate(
     """
     import senseexpo_gym  # noqa: F401  (registers the env ids)
 
+    from senseexpo_gym.evaluation.learned import policy_spec  # here: learned.py builds on this module
+
     config = config or EvaluationConfig()
-    policy_specs = [p if isinstance(p, PolicySpec) else PolicySpec(str(p)) for p in policies]
+    policy_specs = [p if isinstance(p, PolicySpec) else policy_spec(str(p)) for p in policies]
     for spec in policy_specs:
         if spec.factory is None and spec.registered_name not in POLICY_NAMES:
             raise ConfigError(f"unknown policy {spec.registered_name!r}; known policies: {list(POLICY_NAMES)}")
