@@ -74,8 +74,6 @@ def test_given_up_places_are_discs_of_the_radius_and_refuse_a_bad_radius():
     mask = places.mask
     assert mask[20, 20] and mask[20, 25] and mask[15, 20] and not mask[20, 26] and not mask[24, 24]
     assert places.count == 1 and not mask.flags.writeable
-    places.reset()
-    assert not places.mask.any() and places.count == 0
     with pytest.raises(ConfigError, match="give-up radius"):
         GivenUpPlaces((4, 4), 0.1, -1.0)
 

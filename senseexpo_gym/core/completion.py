@@ -101,7 +101,7 @@ def exploration_complete(
 class GivenUpPlaces:
     """The cells within ``radius_m`` of every goal given up this episode (reached, unreachable or timed out).
 
-    The env owns one and marks it; planners read :attr:`mask` through the planner view.
+    The env builds one per episode and marks it; planners read :attr:`mask` through the planner view.
     """
 
     def __init__(self, shape: tuple[int, int], resolution_m: float, radius_m: float) -> None:
@@ -109,11 +109,6 @@ class GivenUpPlaces:
             raise ConfigError(f"give-up radius must be a finite number of metres >= 0, got {radius_m!r}")
         self._mask = np.zeros(shape, dtype=np.uint8)
         self.radius_cells = int(round(radius_m / resolution_m))
-        self.count = 0
-
-    def reset(self) -> None:
-        """Forget every place (a new episode)."""
-        self._mask.fill(0)
         self.count = 0
 
     def give_up(self, cell_rc: tuple[int, int]) -> None:
