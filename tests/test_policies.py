@@ -348,7 +348,7 @@ def test_mapex_tiles_are_encoded_exactly_like_the_env_windows():
     belief = BeliefMap.for_grid(grid)
     Lidar(LidarConfig(max_range_m=6.0), grid).scan_into(belief, grid.start_poses[0], np.random.default_rng(0))
     policy = MapExPolicy(UniformPredictor(), MapExConfig(window_cells=64))
-    tiles, centres = policy._encode_tiles(belief.observed)
+    tiles, centres = policy.prediction_service.encode_tiles(belief.observed)
     assert len(centres) == 2 * 3  # 120 x 150 cells in 64-cell tiles
     for tile, centre in zip(tiles, centres):
         np.testing.assert_array_equal(tile, belief.local_window(centre, 64))

@@ -367,12 +367,6 @@ class MapExPolicy(ExplorationPolicy):
         self.prediction = prediction
         return prediction
 
-    def _encode_tiles(self, observed: np.ndarray, indices: Sequence[int] | None = None) -> tuple[np.ndarray, list[tuple[int, int]]]:
-        """The own service's tile inputs (see :meth:`GlobalPredictionService.encode_tiles`)."""
-        if self.prediction_service is None:
-            raise ConfigError("MapExPolicy has no prediction service of its own (built without predictors)")
-        return self.prediction_service.encode_tiles(observed, indices)
-
     # ------------------------------------------------------------------ information gain
     def information_gains(self, view: PlannerView, prediction: GlobalPrediction, targets_rc: np.ndarray) -> np.ndarray:
         """(n,) summed variance of the still-unknown cells each target cell would see (see the variant)."""
