@@ -60,7 +60,7 @@ from senseexpo_gym.core.completion import goal_cells_allowed
 from senseexpo_gym.core.frontiers import frontier_mask
 from senseexpo_gym.core.grid import FREE
 from senseexpo_gym.core.planner_view import PlannerView
-from senseexpo_gym.errors import ConfigError
+from senseexpo_gym.errors import ActionError, ConfigError
 from senseexpo_gym.policies.base import OPEN_REGION, FrontierGoal, nearest_open_frontier_goal
 from senseexpo_gym.policies.mapex import MapExConfig, MapExPolicy
 from senseexpo_gym.policies.senseexpo_frontier import FrontierClusters, SenseExpoFrontierConfig, SenseExpoFrontierPolicy
@@ -133,9 +133,9 @@ class CandidateSet:
         return normalise_features(self.features, self.mask)
 
     def goal(self, slot: int) -> FrontierGoal:
-        """The goal of a filled slot (a :class:`ConfigError` naming it when the slot is empty)."""
+        """The goal of a filled slot (an :class:`ActionError` naming it when the slot is empty or unknown)."""
         if not (0 <= slot < self.num_slots and self.mask[slot]):
-            raise ConfigError(f"candidate slot {slot} is empty; filled slots: {np.flatnonzero(self.mask).tolist()}")
+            raise ActionError(f"candidate slot {slot} is empty (masked); valid slots: {np.flatnonzero(self.mask).tolist()}")
         cell = (int(self.goal_cells[slot, 0]), int(self.goal_cells[slot, 1]))
         score = float(self.features[slot, _COLUMN["utility_m2_per_m"]])
         return FrontierGoal(cell_rc=cell, members_rc=self.members[slot], score=score, source=self.sources[slot])

@@ -90,9 +90,7 @@ class FrontierChoicePolicy(ExplorationPolicy):
         offered = self._offered
         if offered is None:
             raise ActionError(f"slot {slot}: no candidates were offered yet (call offer() first)")
-        if not (0 <= int(slot) < offered.num_slots and offered.mask[int(slot)]):
-            raise ActionError(f"candidate slot {slot} is empty (masked); valid slots: {np.flatnonzero(offered.mask).tolist()}")
-        goal = offered.goal(int(slot))
+        goal = offered.goal(int(slot))  # an ActionError naming an empty or unknown slot
         self._set_goal(goal)
         self._goal_step = view.step
         return goal
