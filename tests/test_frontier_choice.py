@@ -12,9 +12,10 @@ from senseexpo_gym.core.completion import goal_cells_allowed
 from senseexpo_gym.core.grid import FREE
 from senseexpo_gym.envs import FRONTIER_CHOICE_SPECS
 from senseexpo_gym.envs.exploration_env import ExplorationEnv
-from senseexpo_gym.errors import ActionError, ConfigError
+from senseexpo_gym.errors import ActionError, ConfigError, SenseExpoError
 from senseexpo_gym.policies.candidates import CANDIDATES_KEY, FEATURE_NAMES, HOLD, MASK_KEY
 from senseexpo_gym.policies.frontier_choice import FrontierChoiceConfig, FrontierChoicePolicy
+from senseexpo_gym.loaders import kth_xml_training_floors
 from senseexpo_gym.rl.map_pool import training_map_groups
 
 #: Small and fast: 64-cell windows, 180 beams, the non-learned smoothing predictor, short macro steps.
@@ -100,8 +101,33 @@ def test_the_kth_training_pool_holds_no_test_floor(data_root):
     assert not {entry["map_path"].rsplit("/", 1)[-1].rsplit(".", 1)[0] for entry in floors} & test_names
 
 
+def test_a_training_floor_that_fails_to_load_is_left_out_with_a_warning(data_root):
+    """The one KTH XML training floor with RealDistance="-1" is refused by the loader; the pool warns, drops it and draws again."""
+    from senseexpo_gym.rl.map_pool import MapPool
+
+    bad = data_root / "kth" / "xml" / "A0043003" / "50045944.xml"
+    good = next(p for p in kth_xml_training_floors(str(data_root)) if p.stem == "0510030941_A_40_1_105")
+    pool = MapPool("kth-train", dict(SMALL))
+    pool.groups = [[{"map_source": "file", "map_path": str(bad)}, {"map_source": "file", "map_path": str(good)}]]
+    rng = np.random.default_rng(0)
+    seen = set()
+    with pytest.warns(RuntimeWarning, match=r"left out .*50045944.xml \(MapFormatError: .*RealDistance"):
+        for _ in range(6):
+            env, _, _, info = pool.reset_episode(rng, None, None)
+            seen.add(env.config.map_path)
+    assert seen == {str(good)} and pool.pick(rng) == (0, 1)
+    pool.close()
+    pool = MapPool("kth-train", dict(SMALL))
+    pool.groups = [[{"map_source": "file", "map_path": str(bad)}] * 2]  # nothing loadable left: a clear error, not a loop
+    with pytest.warns(RuntimeWarning), pytest.raises(ConfigError, match="every map of group 0 failed to load"):
+        pool.reset_episode(rng, None, None)
+    pool.close()
+
+
 def test_a_masked_or_malformed_slot_is_refused_clearly():
     env = gym.make(HOUSE, **SMALL)
+    with pytest.raises(SenseExpoError, match=r"call reset\(\) before step\(\)"):
+        env.unwrapped.step(0)
     obs, info = env.reset(seed=0)
     mask = env.unwrapped.action_masks()
     empty = int(np.flatnonzero(~mask)[0])

@@ -38,7 +38,7 @@ import numpy as np
 from gymnasium import spaces
 
 from senseexpo_gym.envs.action import CandidateSlots, FrontierChoiceGoal
-from senseexpo_gym.errors import ConfigError
+from senseexpo_gym.errors import ConfigError, SenseExpoError
 from senseexpo_gym.policies.candidates import CandidateSet, candidate_spaces
 from senseexpo_gym.policies.frontier_choice import FrontierChoiceConfig, FrontierChoicePolicy
 from senseexpo_gym.rl.map_pool import MapPool
@@ -75,9 +75,7 @@ class FrontierChoiceEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Start an inner episode (same seed and ``options`` as the plain env's) and offer the first candidates."""
         super().reset(seed=seed)
-        self.inner = self.pool.env(self.pool.pick(self.np_random))
-        inner_seed = seed if self.pool.single else int(self.np_random.integers(2**31 - 1))
-        observation, info = self.inner.reset(seed=inner_seed, options=options)
+        self.inner, inner_seed, observation, info = self.pool.reset_episode(self.np_random, seed, options)
         self.driver.reset(inner_seed)
         self._decisions = 0
         self._offer(info)
@@ -86,7 +84,7 @@ class FrontierChoiceEnv(gym.Env):
     def step(self, action: Any):
         """One macro step: drive to the chosen slot's goal until it ends (module docstring); rewards summed."""
         if self._offered is None:
-            raise ConfigError("call reset() before step()")
+            raise SenseExpoError("call reset() before step()")  # as the plain env says
         action_type: FrontierChoiceGoal = self.inner.action_type
         slot = action_type.slot_of(action)  # an ActionError naming an empty / out-of-range slot
         view = self._view

@@ -9,19 +9,24 @@
   the KTH XML floors whose name matches no test floor under ``kth/grids`` (never a test floor);
 * ``"mixed"``: a procedural floor or a KTH training floor, each with probability 1/2.
 
+A floor that cannot be explored (its file is refused by the loader, e.g. the one KTH XML training
+floor with ``RealDistance="-1"``, or no start pose fits) is left out of the pool at its first draw,
+with a warning naming it and why, and another floor is drawn: one bad file does not end a training run.
+
 :class:`TrainingMapsEnv` is the plain continuous-goal env over a pool (the PPO baseline trains on it).
 """
 
 from __future__ import annotations
 
 import collections
+import warnings
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from senseexpo_gym.envs.exploration_env import ExplorationEnv
-from senseexpo_gym.errors import ConfigError
+from senseexpo_gym.errors import ConfigError, MapContentError, MapFormatError, StartPoseError
 
 #: ``training_maps`` values besides None.
 TRAINING_MAPS = ("kth-train", "mixed")
@@ -63,6 +68,7 @@ class MapPool:
         self.max_cached_envs = max_cached_envs
         self._envs: collections.OrderedDict[tuple[int, int], ExplorationEnv] = collections.OrderedDict()
         self._predictor = None
+        self._left_out: set[tuple[int, int]] = set()
 
     @property
     def single(self) -> bool:
@@ -74,11 +80,36 @@ class MapPool:
         return sum(len(group) for group in self.groups)
 
     def pick(self, rng: np.random.Generator) -> tuple[int, int]:
-        """(group, member) of the next episode's map, drawn from ``rng``."""
+        """(group, member) of the next episode's map, drawn from ``rng`` (uniformly over the members not left out)."""
         if self.single:
             return 0, 0
         group = int(rng.integers(len(self.groups)))
-        return group, int(rng.integers(len(self.groups[group])))
+        members = [m for m in range(len(self.groups[group])) if (group, m) not in self._left_out]
+        if not members:
+            raise ConfigError(f"training_maps = {self.training_maps!r}: every map of group {group} failed to load (see the warnings)")
+        return group, members[int(rng.integers(len(members)))]
+
+    def reset_episode(self, rng: np.random.Generator, seed: int | None, options: dict[str, Any] | None) -> tuple[ExplorationEnv, int | None, Any, dict]:
+        """Draw the next episode's map from ``rng`` and reset its env: (env, its seed, observation, info).
+
+        A single map source keeps the caller's ``seed``; a pool seeds the inner env from ``rng``. A
+        floor that cannot be explored is left out with a warning and another drawn (module docstring).
+        """
+        while True:
+            key = self.pick(rng)
+            env = self.env(key)
+            inner_seed = seed if self.single else int(rng.integers(2**31 - 1))
+            try:
+                observation, info = env.reset(seed=inner_seed, options=options)
+            except (MapFormatError, MapContentError, StartPoseError) as exc:
+                if self.single:
+                    raise
+                self._left_out.add(key)
+                self._envs.pop(key).close()
+                where = self.groups[key[0]][key[1]].get("map_path", "a procedural floor")
+                warnings.warn(f"training pool: left out {where} ({type(exc).__name__}: {exc})", RuntimeWarning, stacklevel=2)
+                continue
+            return env, inner_seed, observation, info
 
     def env(self, key: tuple[int, int]) -> ExplorationEnv:
         """The inner env of map ``key``, built on first use (sharing the first env's predictor)."""
@@ -118,9 +149,8 @@ class TrainingMapsEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        self.inner = self.pool.env(self.pool.pick(self.np_random))
-        inner_seed = seed if self.pool.single else int(self.np_random.integers(2**31 - 1))
-        return self.inner.reset(seed=inner_seed, options=options)
+        self.inner, _, observation, info = self.pool.reset_episode(self.np_random, seed, options)
+        return observation, info
 
     def step(self, action: Any):
         self._underlying_steps += 1
