@@ -18,9 +18,11 @@ Episodes (every policy on the same ones, so every ratio is paired):
 Runs (the env's predictor decides what SenseExpo sees; nearest frontier ignores it):
 
 * ``senseexpo-s`` (the shipped SenseExpoNet-S): nearest frontier, SenseExpo (default variant),
-  SenseExpo ``algorithm1`` (the paper's Algorithm 1 as written), MapEx-style (LaMa-S global predictor);
+  SenseExpo ``algorithm1`` (the paper's Algorithm 1 as written), the shipped ``learned_frontier``
+  chooser (trained with ``senseexpo-s-bce``: run it as ``--predictors senseexpo-s-bce``), MapEx-style
+  (LaMa-S global predictor);
 * ``oracle`` (ground truth in the window: the ceiling, flagged ``@oracle``) and ``none`` (no
-  prediction, ``@none``): both SenseExpo variants.
+  prediction, ``@none``): both SenseExpo variants and the learned chooser.
 
 Re-running with the same ``--out`` resumes: finished episodes are loaded, not recomputed;
 ``--report-only`` writes the tables and figures of whatever has finished, running nothing.
@@ -57,16 +59,20 @@ def mapex_ensemble(checkpoints: tuple[str, ...], env: Any) -> ExplorationPolicy:
                        window_cells=env.unwrapped.config.window_cells)
 
 
-def policy_specs(predictor: str, ensemble: list[str] | None = None) -> list[PolicySpec | str]:
+def policy_specs(predictor: str, ensemble: list[str] | None = None, learned_weights: dict[str, str] | None = None) -> list[PolicySpec | str]:
     """The policies run with the env predictor ``predictor`` (names say which predictor when it is not the default).
 
     With ``ensemble`` (LaMa-S checkpoints trained on disjoint floor subsets) the senseexpo-s run also
-    has ``mapex_ensemble``: MapEx-style scoring with the members' mean and variance.
+    has ``mapex_ensemble``: MapEx-style scoring with the members' mean and variance. ``learned_weights``
+    ({label: scorer file}) adds ``learned_frontier[label]`` with those weights (e.g. an ablation).
     """
     suffix = "" if predictor == "senseexpo-s" else f"@{predictor}"
+    extra_learned = [PolicySpec(f"learned_frontier[{label}]{suffix}", {"weights": path}, base_policy="learned_frontier")
+                     for label, path in (learned_weights or {}).items()]
     variants = [PolicySpec(f"senseexpo_frontier{suffix}", {}, functools.partial(senseexpo_variant, {})),
                 PolicySpec(f"senseexpo_algorithm1{suffix}", {"variant": "algorithm1"},
-                           functools.partial(senseexpo_variant, {"variant": "algorithm1"}))]
+                           functools.partial(senseexpo_variant, {"variant": "algorithm1"})),
+                PolicySpec(f"learned_frontier{suffix}", base_policy="learned_frontier"), *extra_learned]
     if predictor == "senseexpo-s":
         extra = [PolicySpec("mapex_ensemble", {"predictor": list(ensemble), "uncertainty": "ensemble"},
                             functools.partial(mapex_ensemble, tuple(ensemble)))] if ensemble else []
@@ -140,7 +146,12 @@ def main(argv: list[str] | None = None) -> int:
                              "is cheaper, but the end-of-episode figures and terminations then describe the shortened episodes)")
     parser.add_argument("--mapex-ensemble", nargs="+", metavar="CHECKPOINT",
                         help="LaMa-S checkpoints (e.g. the three floor-subset members): adds the mapex_ensemble policy")
+    parser.add_argument("--learned-weights", nargs="+", default=[], metavar="LABEL=PATH",
+                        help="add learned_frontier[LABEL] with these scorer weights (e.g. untrained=prior.pt, an ablation)")
     args = parser.parse_args(argv)
+    learned_weights = dict(item.split("=", 1) for item in args.learned_weights if "=" in item)
+    if len(learned_weights) != len(args.learned_weights):
+        parser.error("--learned-weights takes LABEL=PATH items")
 
     episodes = []
     for predictor in args.predictors:
@@ -161,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
             config = EvaluationConfig(env_id=env_id, env_overrides=env_overrides, max_steps=args.max_steps,
                                       workers=args.workers, out_dir=str(out))
             print(f"== {label}, env predictor {predictor}: {len(maps)} maps, seeds {seeds}", flush=True)
-            policies = [p for p in policy_specs(predictor, args.mapex_ensemble) if not args.policies or getattr(p, "name", p) in args.policies]
+            policies = [p for p in policy_specs(predictor, args.mapex_ensemble, learned_weights) if not args.policies or getattr(p, "name", p) in args.policies]
             if policies:
                 episodes += evaluate(policies, maps, starts, seeds, config).episodes
     result = EvaluationResult(episodes)

@@ -33,7 +33,7 @@ ALLOWED: dict[str, set[str]] = {
     "metrics": {"core", "errors"},
     "robot": {"core", "errors", "loaders"},
     "predictors": {"core", "errors", "atomic"},
-    "policies": {"core", "errors", "metrics", "predictors", "sensors", "robot"},
+    "policies": {"core", "errors", "atomic", "metrics", "predictors", "sensors", "robot"},  # atomic: learned_frontier's weights file
     "envs": {"core", "errors", "atomic", "generators", "loaders", "metrics", "predictors", "robot", "sensors"},
     # Learned goal selectors (added with the frontier-choice env): the macro-step env composes the env (envs) with the
     # planners' candidate goals (policies), neither of which may import the other, so it sits above both; evaluation

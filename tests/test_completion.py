@@ -125,7 +125,7 @@ def test_episodes_end_on_the_envs_rule_alone_and_the_policy_agrees():
     env.close()
 
 
-@pytest.mark.parametrize("name", ["nearest_frontier", "senseexpo_frontier", "mapex", "random_frontier"])
+@pytest.mark.parametrize("name", ["nearest_frontier", "senseexpo_frontier", "mapex", "random_frontier", "learned_frontier"])
 def test_every_policy_ends_on_the_envs_rule_on_a_real_training_floor(name):
     """On a small KTH XML training floor every policy explores until the env's rule says complete (not to a cap)."""
     floor = next(p for p in kth_xml_training_floors() if p.stem == "0510030941_A_40_1_105")

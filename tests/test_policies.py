@@ -452,7 +452,7 @@ def test_every_policy_is_done_on_a_closed_explored_room_and_bad_configs_raise():
     observed = np.full((20, 20), OCCUPIED, np.uint8)
     observed[2:18, 2:18] = FREE
     view = make_view(observed, robot_rc=(10, 10))
-    for name in ("nearest_frontier", "senseexpo_frontier", "mapex", "random_frontier"):
+    for name in ("nearest_frontier", "senseexpo_frontier", "mapex", "random_frontier", "learned_frontier"):
         policy = make_policy(name, predictor=UniformPredictor(), **({"window_cells": 32} if name == "mapex" else {}))
         policy.act(None, info_for(view))
         assert policy.done, name

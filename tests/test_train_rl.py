@@ -15,7 +15,7 @@ from senseexpo_gym.research.train_rl import checkpoints, main as train_main
 
 #: A tiny, fast run: procedural houses, 64-cell windows, the smoothing predictor, two envs in this process.
 FAST = ["--maps", "procedural:house", "--envs", "2", "--vec", "dummy", "--predictor", "smoothing", "--n-steps", "64",
-        "--batch-size", "64", "--n-epochs", "1", "--max-steps", "150", "--macro-step-budget", "20", "--no-progress"]
+        "--batch-size", "64", "--n-epochs", "1", "--max-steps", "150", "--macro-step-budget", "20", "--reward-scale", "0.02", "--no-progress"]
 
 
 @pytest.fixture(autouse=True)
@@ -46,6 +46,7 @@ def test_maskable_ppo_trains_saves_resumes_loads_and_runs_in_the_benchmark(tmp_p
     rows = progress_rows(out)
     assert [int(r["time/total_timesteps"]) for r in rows] == [128, 256, 384, 512]  # the resumed run continued the count and the log
     assert all(0 < float(r["rollout/ep_coverage_mean"]) <= 1 for r in rows if r["rollout/ep_coverage_mean"])
+    assert (out / "logs" / "learning_curve.png").stat().st_size > 1000
 
     model = load_model(out / "model.zip")
     assert model.num_timesteps == 512 and type(model).__name__ == "MaskablePPO"
@@ -53,6 +54,28 @@ def test_maskable_ppo_trains_saves_resumes_loads_and_runs_in_the_benchmark(tmp_p
     assert meta["num_candidates"] == 16 and meta["macro_step_budget"] == 20 and meta["window_cells"] == 64
     policy = policy_from_model(model)
     assert policy.config.macro_step_budget == 20
+    assert meta["policy_net"] == "scorer" and type(model.policy).__name__ == "CandidateScorerPolicy" and meta["reward_scale"] == 0.02
+
+    # The exported scorer (learned_frontier's weights file) chooses exactly as the model zip does.
+    import gymnasium as gym
+
+    from senseexpo_gym.policies import make_policy
+    from senseexpo_gym.rl.sb3_policy import ModelChooser
+
+    learned = make_policy("learned_frontier", weights=str(out / "scorer.pt"), macro_step_budget=20)
+    assert learned.metadata["timesteps"] == 512 and learned.metadata["maps"] == "procedural:house"
+    env = gym.make("SenseExpo-FrontierChoice-House-v0", window_cells=64, overview_cells=64, predictor="smoothing", macro_step_budget=20)
+    observation, info = env.reset(seed=5)
+    model_chooser = ModelChooser(model)
+    for _ in range(4):
+        candidates = env.unwrapped.candidates
+        plain = {k: v for k, v in observation.items() if k not in ("candidates", "candidate_mask")}
+        slot = learned.chooser(candidates, None, info["planner_view"])
+        assert slot == model_chooser(candidates, plain, info["planner_view"]) and candidates.mask[slot]
+        observation, _, terminated, truncated, info = env.step(slot)
+        if terminated or truncated:
+            break
+    env.close()
 
     bench = tmp_path / "bench"
     status = bench_main(["--maps", "procedural:house:1", "--policies", "nearest_frontier", f"rl:{out / 'model.zip'}", "--predictor", "smoothing",
@@ -87,6 +110,19 @@ def test_ppo_baseline_on_the_continuous_goal_env_trains_and_evaluates(tmp_path):
                       EvaluationConfig(env_id="SenseExpo-House-v0", env_overrides={"predictor": "smoothing"}, max_steps=25, progress=False))
     (episode,) = result.episodes
     assert episode.termination == "max_steps" and episode.error is None and len(episode.trace["T"]) == 26
+
+
+def test_the_mlp_policy_net_trains_on_the_whole_observation_and_writes_no_scorer(tmp_path):
+    """--policy-net mlp: SB3's MultiInputPolicy over windows, overview and candidates; rl:PATH runs it, no scorer.pt."""
+    from senseexpo_gym.rl.sb3_policy import load_model, policy_from_model
+
+    out = tmp_path / "mlp"
+    fast = list(FAST)
+    fast[fast.index("--envs") + 1] = "1"
+    assert train_main(["--out", str(out), "--policy-net", "mlp", "--timesteps", "64", *fast]) == 0
+    model = load_model(out / "model.zip")
+    assert type(model.policy).__name__ == "MaskableMultiInputActorCriticPolicy" and not (out / "scorer.pt").exists()
+    assert policy_from_model(model).config.num_candidates == 16
 
 
 def test_a_missing_or_corrupt_model_is_refused_naming_it(tmp_path, capsys):

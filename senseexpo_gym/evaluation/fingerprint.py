@@ -7,8 +7,9 @@ one changed:
   hash of the uncommitted changes to the package's files (``git diff HEAD``);
 * ``env``: the full :class:`~senseexpo_gym.envs.config.ExplorationConfig` the env id and overrides
   build (preset defaults included, so a changed default counts);
-* ``policy``: the policy name, its full config (defaults included) or, for a factory-built
-  policy, its overrides and the factory's qualified name;
+* ``policy``: the policy name, its full config (defaults included) and the content SHA-256 of
+  the weights a learned policy loads (``learned_frontier``), or, for a factory-built policy, its
+  overrides and the factory's qualified name;
 * ``checkpoints``: the SHA-256 of the *content* of every checkpoint file the env's predictor and
   the policy's predictors load (shipped ones included), so a checkpoint retrained at the same
   path invalidates exactly the episodes that used it.
@@ -106,9 +107,14 @@ def policy_identity(name: str, overrides: Mapping[str, Any], factory_name: str |
     from senseexpo_gym.policies import POLICY_NAMES, policy_config
 
     settings = {k: v for k, v in overrides.items() if k != "predictor"}
+    identity: dict[str, Any] = {}
     if factory_name is None and name in POLICY_NAMES:
-        settings = dataclasses.asdict(policy_config(name, **settings))
-    return {"name": name, "config": settings, "factory": factory_name, "predictor": overrides.get("predictor")}
+        config = policy_config(name, **settings)
+        settings = dataclasses.asdict(config)
+        weights = config.weights_path() if hasattr(config, "weights_path") else None
+        if weights is not None and Path(weights).is_file():  # a learned policy's weights count by content
+            identity["weights_sha256"] = file_sha256(weights)
+    return {"name": name, "config": settings, "factory": factory_name, "predictor": overrides.get("predictor"), **identity}
 
 
 def provenance(env_config: Any, policy: dict[str, Any], predictor_specs: Iterable[Any]) -> dict[str, str]:

@@ -1,4 +1,4 @@
-"""Exploration policies: nearest frontier, SenseExpo's Algorithm 1, MapEx-style information gain, random frontier.
+"""Exploration policies: nearest frontier, SenseExpo's Algorithm 1, MapEx-style information gain, random frontier, learned frontier choice.
 
 Each reads only ``info["planner_view"]`` and answers with a goal action; see
 :class:`~senseexpo_gym.policies.base.ExplorationPolicy`. :func:`make_policy` builds one by name.
@@ -10,6 +10,7 @@ from typing import Any, Callable
 
 from senseexpo_gym.errors import ConfigError
 from senseexpo_gym.policies.base import ExplorationPolicy, FrontierGoal, FrontierRegionConfig, PolicyConfig
+from senseexpo_gym.policies.learned_frontier import LearnedFrontierConfig, LearnedFrontierPolicy
 from senseexpo_gym.policies.mapex import MapExConfig, MapExPolicy
 from senseexpo_gym.policies.nearest_frontier import NearestFrontierConfig, NearestFrontierPolicy
 from senseexpo_gym.policies.random_frontier import RandomFrontierConfig, RandomFrontierPolicy
@@ -21,6 +22,7 @@ _FACTORIES: dict[str, tuple[type, Callable[..., ExplorationPolicy]]] = {
     SenseExpoFrontierPolicy.name: (SenseExpoFrontierConfig, lambda predictor, cfg: SenseExpoFrontierPolicy(cfg)),
     MapExPolicy.name: (MapExConfig, lambda predictor, cfg: MapExPolicy(predictor, cfg)),
     RandomFrontierPolicy.name: (RandomFrontierConfig, lambda predictor, cfg: RandomFrontierPolicy(cfg)),
+    LearnedFrontierPolicy.name: (LearnedFrontierConfig, lambda predictor, cfg: LearnedFrontierPolicy(cfg)),
 }
 
 POLICY_NAMES = tuple(_FACTORIES)
@@ -49,5 +51,5 @@ def make_policy(name: str, predictor: Predictor | list[Predictor] | None = None,
 __all__ = [
     "ExplorationPolicy", "FrontierGoal", "PolicyConfig", "FrontierRegionConfig", "POLICY_NAMES", "make_policy", "policy_config",
     "NearestFrontierPolicy", "NearestFrontierConfig", "SenseExpoFrontierPolicy", "SenseExpoFrontierConfig",
-    "MapExPolicy", "MapExConfig", "RandomFrontierPolicy", "RandomFrontierConfig",
+    "MapExPolicy", "MapExConfig", "RandomFrontierPolicy", "RandomFrontierConfig", "LearnedFrontierPolicy", "LearnedFrontierConfig",
 ]

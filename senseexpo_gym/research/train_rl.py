@@ -28,7 +28,11 @@ Output folder ``--out``:
   ``rollout/ep_coverage_mean`` and ``rollout/ep_T_mean`` (final observed coverage and underlying
   time steps of the episodes that ended); a resumed run appends to it. ``logs/tb/``: the same for
   TensorBoard, only when ``tensorboard`` is installed (``pip install tensorboard``; otherwise CSV only);
-* ``logs/monitor-<timesteps>.monitor.csv``: one row per episode (SB3's ``VecMonitor``), one file per run segment.
+* ``logs/monitor-<timesteps>.monitor.csv``: one row per episode (SB3's ``VecMonitor``), one file per run segment;
+  ``logs/learning_curve.png``: episode reward, final coverage and length against timesteps (from ``progress.csv``);
+* ``scorer.pt`` (``--policy-net scorer``, the default): the trained candidate scorer as plain PyTorch
+  weights, what ``learned_frontier`` runs (``make_policy("learned_frontier", weights=...)``; the
+  shipped policy is one such file).
 
 ``--resume`` continues from the newest checkpoint with its timestep count (the model's optimiser
 state included) up to ``--timesteps`` in total; an interrupted run (Ctrl-C) writes a checkpoint first.
@@ -55,6 +59,9 @@ from senseexpo_gym.errors import ConfigError
 
 PROG = "senseexpo-train-rl"
 ALGOS = ("maskable-ppo", "ppo")
+#: Policy networks of ``--algo maskable-ppo``: the per-candidate scorer (learned_frontier's) or SB3's MultiInputPolicy.
+POLICY_NETS = ("scorer", "mlp")
+SCORER_FILE = "scorer.pt"
 VEC_KINDS = ("auto", "subproc", "dummy")
 SETTINGS_FILE = "train_rl.json"
 FINAL_MODEL = "model.zip"
@@ -71,6 +78,9 @@ class RLTrainConfig:
     Attributes:
         out: output folder (see the module docstring).
         algo: ``"maskable-ppo"`` (frontier choice) or ``"ppo"`` (continuous goal, the baseline).
+        policy_net: maskable-ppo's network: ``"scorer"`` (one network scores every candidate,
+            :mod:`senseexpo_gym.rl.scorer_policy`; exported as ``scorer.pt`` for ``learned_frontier``) or
+            ``"mlp"`` (SB3's MultiInputPolicy over the whole observation). Ignored by ppo.
         maps: ``"procedural[:PRESET]"``, ``"kth-train"`` or ``"mixed"``.
         envs / vec: number of envs and how they run (``"auto"``: subprocesses when more than one).
         seed: seed of the model and (``seed + i``) of env ``i``.
@@ -84,6 +94,9 @@ class RLTrainConfig:
             steps per macro step at most) and MapEx-style visibility feature.
         max_steps: time steps T per episode before truncation.
         step_cost: reward subtracted per time step (m²; 0 = reward is only the newly observed area).
+        reward_scale: the factor PPO's rewards are multiplied by (Gymnasium's ``TransformReward``), so
+            returns of hundreds of m² come to the order of 1 the value network fits well; the logged
+            episode rewards are in these scaled units.
         n_steps / batch_size / n_epochs / learning_rate / gamma: PPO's hyperparameters (n_steps per env).
         device: torch device of the model.
         progress: show a tqdm progress bar.
@@ -91,6 +104,7 @@ class RLTrainConfig:
 
     out: str
     algo: str = "maskable-ppo"
+    policy_net: str = "scorer"
     maps: str = "procedural:house"
     envs: int = 2
     vec: str = "auto"
@@ -107,6 +121,7 @@ class RLTrainConfig:
     visibility_gain: bool = True
     max_steps: int = 1000
     step_cost: float = 0.0
+    reward_scale: float = 1.0
     n_steps: int = 256
     batch_size: int = 64
     n_epochs: int = 10
@@ -121,6 +136,8 @@ class RLTrainConfig:
 
         if self.algo not in ALGOS:
             raise bad("algo", f"must be one of {ALGOS}")
+        if self.policy_net not in POLICY_NETS:
+            raise bad("policy_net", f"must be one of {POLICY_NETS}")
         if self.vec not in VEC_KINDS:
             raise bad("vec", f"must be one of {VEC_KINDS}")
         parse_maps(self.maps)
@@ -137,6 +154,8 @@ class RLTrainConfig:
             raise bad("gamma", "must be in (0, 1]")
         if not (isinstance(self.step_cost, (int, float)) and self.step_cost >= 0):
             raise bad("step_cost", "must be a number >= 0")
+        if not (isinstance(self.reward_scale, (int, float)) and self.reward_scale > 0):
+            raise bad("reward_scale", "must be a number > 0")
 
     def settings(self) -> dict[str, Any]:
         """The fields that define what is trained (compared on ``--resume``)."""
@@ -169,17 +188,24 @@ def env_settings(config: RLTrainConfig) -> dict[str, Any]:
     return kwargs
 
 
-def make_training_env(algo: str, kwargs: dict[str, Any]) -> Any:
-    """One training env (a top-level function, so worker processes can build it): frontier choice or the plain env."""
+def make_training_env(algo: str, kwargs: dict[str, Any], reward_scale: float = 1.0) -> Any:
+    """One training env (a top-level function, so worker processes can build it): frontier choice or the plain env,
+    its rewards multiplied by ``reward_scale``."""
+    import operator
+
+    from gymnasium.wrappers import TransformReward
+
     import senseexpo_gym  # noqa: F401  (registers the env ids in spawned workers)
 
     if algo == "maskable-ppo":
         from senseexpo_gym.rl.frontier_choice import FrontierChoiceEnv
 
-        return FrontierChoiceEnv(**kwargs)
-    from senseexpo_gym.rl.map_pool import TrainingMapsEnv
+        env = FrontierChoiceEnv(**kwargs)
+    else:
+        from senseexpo_gym.rl.map_pool import TrainingMapsEnv
 
-    return TrainingMapsEnv(**kwargs)
+        env = TrainingMapsEnv(**kwargs)
+    return env if reward_scale == 1.0 else TransformReward(env, functools.partial(operator.mul, float(reward_scale)))
 
 
 def algorithm_class(algo: str) -> type:
@@ -191,6 +217,22 @@ def algorithm_class(algo: str) -> type:
     from stable_baselines3 import PPO
 
     return PPO
+
+
+def policy_class(config: RLTrainConfig) -> Any:
+    """The SB3 policy of a run: the candidate scorer, or SB3's MultiInputPolicy."""
+    if config.algo == "maskable-ppo" and config.policy_net == "scorer":
+        from senseexpo_gym.rl.scorer_policy import CandidateScorerPolicy
+
+        return CandidateScorerPolicy
+    return "MultiInputPolicy"
+
+
+def model_recipe(config: RLTrainConfig, kwargs: dict[str, Any]) -> dict[str, Any]:
+    """What a model was trained with (stored in its zip and in an exported scorer file): JSON-able."""
+    return {"format": 1, "algo": config.algo, "policy_net": config.policy_net, "maps": config.maps, "seed": config.seed,
+            "reward_scale": config.reward_scale, "n_steps": config.n_steps, "batch_size": config.batch_size, "n_epochs": config.n_epochs,
+            "learning_rate": config.learning_rate, "gamma": config.gamma, **kwargs}
 
 
 # ---------------------------------------------------------------------- checkpoints
@@ -295,6 +337,42 @@ def training_callback(config: RLTrainConfig, out: Path, bar: Any) -> Any:
     return TrainingCallback()
 
 
+#: Columns of ``logs/progress.csv`` the learning curve draws: (column, axis label).
+CURVE_COLUMNS = (("rollout/ep_rew_mean", "episode reward (x reward scale)"), ("rollout/ep_coverage_mean", "final observed coverage"),
+                 ("rollout/ep_T_mean", "episode length T (time steps)"))
+
+
+def plot_learning_curve(out: Path) -> Path | None:
+    """``logs/learning_curve.png``: episode reward, final coverage and length against timesteps, from ``logs/progress.csv``."""
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from senseexpo_gym.atomic import atomic_save_figure_png
+
+    path = out / "logs" / "progress.csv"
+    if not path.is_file():
+        return None
+    with open(path, newline="") as stream:
+        rows = [r for r in csv.DictReader(stream) if r.get("time/total_timesteps")]
+    if not rows:
+        return None
+    fig, axes = plt.subplots(1, len(CURVE_COLUMNS), figsize=(4.2 * len(CURVE_COLUMNS), 3.2))
+    for ax, (column, label) in zip(axes, CURVE_COLUMNS):
+        points = [(int(r["time/total_timesteps"]), float(r[column])) for r in rows if r.get(column)]
+        if points:
+            ax.plot(*zip(*points), marker=".", lw=1)
+        ax.set_xlabel("timesteps (decisions)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{out.name}: one point per rollout (episodes that ended in it)", fontsize=9)
+    fig.tight_layout()
+    return atomic_save_figure_png(fig, out / "logs" / "learning_curve.png")
+
+
 # ---------------------------------------------------------------------- training
 @dataclass(frozen=True)
 class RLTrainResult:
@@ -307,6 +385,7 @@ class RLTrainResult:
     wall_s: float
     env_steps: int  # underlying time steps T run in this segment (every env)
     log_formats: tuple[str, ...]
+    scorer_path: Path | None = None  # the exported candidate scorer (--policy-net scorer)
 
     @property
     def timesteps_per_s(self) -> float:
@@ -352,7 +431,7 @@ def train_rl(config: RLTrainConfig) -> RLTrainResult:
     atomic_write_bytes(out / SETTINGS_FILE, (json.dumps(config.settings(), indent=2, sort_keys=True) + "\n").encode())
 
     kwargs = env_settings(config)
-    factories = [functools.partial(make_training_env, config.algo, kwargs) for _ in range(config.envs)]
+    factories = [functools.partial(make_training_env, config.algo, kwargs, float(config.reward_scale)) for _ in range(config.envs)]
     subproc = config.vec == "subproc" or (config.vec == "auto" and config.envs > 1)
     venv = SubprocVecEnv(factories) if subproc else DummyVecEnv(factories)
     resumed_from = start[0] if start else 0
@@ -362,11 +441,11 @@ def train_rl(config: RLTrainConfig) -> RLTrainResult:
         if start is not None:
             model = cls.load(start[1], env=venv, device=config.device)
         else:
-            model = cls("MultiInputPolicy", venv, n_steps=config.n_steps, batch_size=config.batch_size, n_epochs=config.n_epochs,
+            model = cls(policy_class(config), venv, n_steps=config.n_steps, batch_size=config.batch_size, n_epochs=config.n_epochs,
                         learning_rate=config.learning_rate, gamma=config.gamma, seed=config.seed, device=config.device, verbose=0)
         from senseexpo_gym.rl.sb3_policy import METADATA_ATTRIBUTE
 
-        setattr(model, METADATA_ATTRIBUTE, {"format": 1, "algo": config.algo, "maps": config.maps, **kwargs})
+        setattr(model, METADATA_ATTRIBUTE, model_recipe(config, kwargs))
         logger, formats = make_logger(out)
         model.set_logger(logger)
         remaining = config.timesteps - model.num_timesteps
@@ -385,8 +464,14 @@ def train_rl(config: RLTrainConfig) -> RLTrainResult:
         env_steps = _env_steps(venv) - env_steps_before
         checkpoint = save_checkpoint(model, out, config.keep_checkpoints) if remaining > 0 else (start[1] if start else None)
         final = save_model_atomically(model, out / FINAL_MODEL)
+        plot_learning_curve(out)
+        scorer = None
+        if config.algo == "maskable-ppo" and config.policy_net == "scorer":
+            from senseexpo_gym.rl.scorer_policy import export_scorer
+
+            scorer = export_scorer(model, out / SCORER_FILE, timesteps=int(model.num_timesteps), **model_recipe(config, kwargs))
         logger.close()
-        return RLTrainResult(final, int(model.num_timesteps), resumed_from, checkpoint, wall_s, env_steps, tuple(formats))
+        return RLTrainResult(final, int(model.num_timesteps), resumed_from, checkpoint, wall_s, env_steps, tuple(formats), scorer)
     finally:
         venv.close()
 
@@ -402,6 +487,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = OneLineArgumentParser(prog=PROG, description="Train a learned goal selector (MaskablePPO over frontier candidates, or PPO).")
     parser.add_argument("--out", required=True, help="output folder: settings, checkpoints, model.zip, logs")
     parser.add_argument("--algo", choices=ALGOS, default=defaults.algo, help="maskable-ppo: frontier choice (default); ppo: continuous goal (baseline)")
+    parser.add_argument("--policy-net", choices=POLICY_NETS, default=defaults.policy_net,
+                        help="maskable-ppo's network: scorer (per candidate; exported as scorer.pt for learned_frontier) or mlp")
     parser.add_argument("--maps", default=defaults.maps, help="procedural[:PRESET] (default procedural:house), kth-train (KTH XML training floors) or mixed")
     parser.add_argument("--envs", type=int, default=defaults.envs, help=f"parallel envs (default {defaults.envs})")
     parser.add_argument("--vec", choices=VEC_KINDS, default=defaults.vec, help="auto: SubprocVecEnv for more than one env, else DummyVecEnv")
@@ -412,7 +499,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
     parser.add_argument("--predictor", default=defaults.predictor, help="the env's predictor (default: SenseExpoNet-S; smoothing is fastest)")
     for name, kind in (("window_cells", int), ("overview_cells", int), ("num_candidates", int), ("macro_step_budget", int), ("max_steps", int),
-                       ("step_cost", float), ("n_steps", int), ("batch_size", int), ("n_epochs", int), ("learning_rate", float), ("gamma", float)):
+                       ("step_cost", float), ("reward_scale", float), ("n_steps", int), ("batch_size", int), ("n_epochs", int), ("learning_rate", float), ("gamma", float)):
         parser.add_argument("--" + name.replace("_", "-"), type=kind, default=getattr(defaults, name), help=f"default {getattr(defaults, name)!r}")
     parser.add_argument("--no-visibility-gain", action="store_true", help="skip the MapEx-style visibility feature (faster; the feature is 0)")
     parser.add_argument("--device", default=defaults.device)
@@ -436,7 +523,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             result = train_rl(config_from_args(args))
         except KeyboardInterrupt:
             return 130
-        print(f"{PROG}: {result.num_timesteps} timesteps -> {result.model_path} (checkpoint {result.checkpoint}); "
+        scorer = f", scorer {result.scorer_path} (learned_frontier weights)" if result.scorer_path else ""
+        print(f"{PROG}: {result.num_timesteps} timesteps -> {result.model_path} (checkpoint {result.checkpoint}{scorer}); "
               f"{result.timesteps_per_s:.2f} timesteps/s, {result.env_steps_per_s:.1f} env steps/s this run; "
               f"logs: {', '.join(result.log_formats)}" + ("" if "tensorboard" in result.log_formats else " (pip install tensorboard for TensorBoard logs)"))
         return 0
