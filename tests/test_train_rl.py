@@ -112,7 +112,7 @@ def test_ppo_baseline_on_the_continuous_goal_env_trains_and_evaluates(tmp_path):
     assert episode.termination == "max_steps" and episode.error is None and len(episode.trace["T"]) == 26
 
 
-def test_the_mlp_policy_net_trains_on_the_whole_observation_and_writes_no_scorer(tmp_path):
+def test_the_mlp_policy_net_trains_on_the_whole_observation_and_writes_no_scorer(tmp_path, capsys):
     """--policy-net mlp: SB3's MultiInputPolicy over windows, overview and candidates; rl:PATH runs it, no scorer.pt."""
     from senseexpo_gym.rl.sb3_policy import load_model, policy_from_model
 
@@ -123,6 +123,15 @@ def test_the_mlp_policy_net_trains_on_the_whole_observation_and_writes_no_scorer
     model = load_model(out / "model.zip")
     assert type(model.policy).__name__ == "MaskableMultiInputActorCriticPolicy" and not (out / "scorer.pt").exists()
     assert policy_from_model(model).config.num_candidates == 16
+
+    # A run folder from before --policy-net (no such key in train_rl.json) was an mlp run: resuming it as scorer is refused.
+    settings = json.loads((out / "train_rl.json").read_text())
+    del settings["policy_net"], settings["reward_scale"]
+    (out / "train_rl.json").write_text(json.dumps(settings))
+    assert train_main(["--out", str(out), "--timesteps", "128", "--resume", *FAST]) == 2
+    assert "policy_net: 'mlp' -> 'scorer'" in capsys.readouterr().err
+    assert train_main(["--out", str(out), "--policy-net", "mlp", "--reward-scale", "1", "--timesteps", "64", "--resume",
+                       *[a for a in fast if a not in ("--reward-scale", "0.02")]]) == 0
 
 
 def test_a_missing_or_corrupt_model_is_refused_naming_it(tmp_path, capsys):

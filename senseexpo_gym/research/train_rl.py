@@ -68,6 +68,8 @@ FINAL_MODEL = "model.zip"
 CHECKPOINTS = "checkpoints"
 #: Settings a resumed run may change (where and how long it runs, not what it trains).
 RESUMABLE_CHANGES = ("timesteps", "envs", "vec", "checkpoint_every", "keep_checkpoints", "device", "progress", "resume", "out")
+#: What a run folder written before a setting existed was trained with (its ``train_rl.json`` lacks the key).
+LEGACY_SETTINGS = {"policy_net": "mlp", "reward_scale": 1.0}
 _CHECKPOINT_NAME = re.compile(r"^model_(\d+)_steps\.zip$")
 
 
@@ -409,6 +411,7 @@ def check_resume(config: RLTrainConfig, out: Path) -> tuple[int, Path] | None:
             stored = json.loads(settings_path.read_text())
         except ValueError as exc:
             raise ConfigError(f"{settings_path} is not valid JSON ({exc}); it records the run being resumed") from exc
+        stored = {**LEGACY_SETTINGS, **stored}
         current = config.settings()
         changed = sorted(k for k in current if stored.get(k) != current[k])
         if changed:
