@@ -14,7 +14,6 @@ from senseexpo_gym.policies import POLICY_NAMES, make_policy
 from senseexpo_gym.policies.candidates import FEATURE_NAMES, CandidateBuilder
 from senseexpo_gym.policies.learned_frontier import (SHIPPED_WEIGHTS, CandidateScorer, LearnedFrontierPolicy, ScorerChooser, load_scorer,
                                                      save_scorer)
-from scenes import run_policy
 
 #: The shipped policy's own predictor (what it was trained with) on small procedural houses.
 HOUSE = {"map_source": "procedural", "floorplan_preset": "house", "window_cells": 64, "overview_cells": 64, "predictor": "senseexpo-s-bce"}

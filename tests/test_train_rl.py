@@ -60,6 +60,7 @@ def test_maskable_ppo_trains_saves_resumes_loads_and_runs_in_the_benchmark(tmp_p
     import gymnasium as gym
 
     from senseexpo_gym.policies import make_policy
+    from senseexpo_gym.policies.candidates import CANDIDATES_KEY, MASK_KEY
     from senseexpo_gym.rl.sb3_policy import ModelChooser
 
     learned = make_policy("learned_frontier", weights=str(out / "scorer.pt"), macro_step_budget=20)
@@ -69,7 +70,7 @@ def test_maskable_ppo_trains_saves_resumes_loads_and_runs_in_the_benchmark(tmp_p
     model_chooser = ModelChooser(model)
     for _ in range(4):
         candidates = env.unwrapped.candidates
-        plain = {k: v for k, v in observation.items() if k not in ("candidates", "candidate_mask")}
+        plain = {k: v for k, v in observation.items() if k not in (CANDIDATES_KEY, MASK_KEY)}
         slot = learned.chooser(candidates, None, info["planner_view"])
         assert slot == model_chooser(candidates, plain, info["planner_view"]) and candidates.mask[slot]
         observation, _, terminated, truncated, info = env.step(slot)

@@ -30,7 +30,7 @@ from torch import nn
 
 from senseexpo_gym.core.planner_view import PlannerView
 from senseexpo_gym.errors import ConfigError
-from senseexpo_gym.policies.candidates import FEATURE_NAMES, CandidateSet
+from senseexpo_gym.policies.candidates import CANDIDATES_KEY, FEATURE_NAMES, MASK_KEY, CandidateSet
 from senseexpo_gym.policies.frontier_choice import FrontierChoiceConfig, FrontierChoicePolicy
 
 #: The shipped weights (and ``learned_frontier.md``, their model card, beside them).
@@ -125,10 +125,9 @@ class ScorerChooser:
         self.scorer = scorer
 
     def __call__(self, candidates: CandidateSet, observation: Any, view: PlannerView) -> int:
+        entries = candidates.observation_entries()  # what the network saw in training: normalised features, 0/1 mask
         with torch.inference_mode():
-            features = torch.from_numpy(candidates.normalised()).unsqueeze(0)
-            mask = torch.from_numpy(candidates.mask.astype(np.float32)).unsqueeze(0)
-            scores = self.scorer.scores(features, mask)[0].numpy()
+            scores = self.scorer.scores(torch.from_numpy(entries[CANDIDATES_KEY])[None], torch.from_numpy(entries[MASK_KEY])[None])[0].numpy()
         return int(np.argmax(np.where(candidates.mask, scores, -np.inf)))
 
 

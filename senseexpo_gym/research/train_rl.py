@@ -159,6 +159,11 @@ class RLTrainConfig:
         if not (isinstance(self.reward_scale, (int, float)) and self.reward_scale > 0):
             raise bad("reward_scale", "must be a number > 0")
 
+    @property
+    def trains_scorer(self) -> bool:
+        """True when the run trains the candidate scorer (maskable-ppo with ``policy_net="scorer"``), exported as ``scorer.pt``."""
+        return self.algo == "maskable-ppo" and self.policy_net == "scorer"
+
     def settings(self) -> dict[str, Any]:
         """The fields that define what is trained (compared on ``--resume``)."""
         return {k: v for k, v in dataclasses.asdict(self).items() if k not in RESUMABLE_CHANGES}
@@ -223,7 +228,7 @@ def algorithm_class(algo: str) -> type:
 
 def policy_class(config: RLTrainConfig) -> Any:
     """The SB3 policy of a run: the candidate scorer, or SB3's MultiInputPolicy."""
-    if config.algo == "maskable-ppo" and config.policy_net == "scorer":
+    if config.trains_scorer:
         from senseexpo_gym.rl.scorer_policy import CandidateScorerPolicy
 
         return CandidateScorerPolicy
@@ -448,7 +453,8 @@ def train_rl(config: RLTrainConfig) -> RLTrainResult:
                         learning_rate=config.learning_rate, gamma=config.gamma, seed=config.seed, device=config.device, verbose=0)
         from senseexpo_gym.rl.sb3_policy import METADATA_ATTRIBUTE
 
-        setattr(model, METADATA_ATTRIBUTE, model_recipe(config, kwargs))
+        recipe = model_recipe(config, kwargs)
+        setattr(model, METADATA_ATTRIBUTE, recipe)
         logger, formats = make_logger(out)
         model.set_logger(logger)
         remaining = config.timesteps - model.num_timesteps
@@ -469,10 +475,10 @@ def train_rl(config: RLTrainConfig) -> RLTrainResult:
         final = save_model_atomically(model, out / FINAL_MODEL)
         plot_learning_curve(out)
         scorer = None
-        if config.algo == "maskable-ppo" and config.policy_net == "scorer":
+        if config.trains_scorer:
             from senseexpo_gym.rl.scorer_policy import export_scorer
 
-            scorer = export_scorer(model, out / SCORER_FILE, timesteps=int(model.num_timesteps), **model_recipe(config, kwargs))
+            scorer = export_scorer(model, out / SCORER_FILE, timesteps=int(model.num_timesteps), **recipe)
         logger.close()
         return RLTrainResult(final, int(model.num_timesteps), resumed_from, checkpoint, wall_s, env_steps, tuple(formats), scorer)
     finally:
