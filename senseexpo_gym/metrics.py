@@ -40,6 +40,7 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 import cv2
+import numba
 import numpy as np
 
 from senseexpo_gym.core.belief import PRED_FREE_BELOW, PRED_OBSTACLE_ABOVE, BeliefChange
@@ -87,9 +88,9 @@ class MetricsSnapshot:
 class ExplorationMetrics:
     """Incremental metric counters against one ground-truth map.
 
-    Call :meth:`update_cells` with the flat indices of cells whose belief changed (or
-    :meth:`update_window` with a changed window, :meth:`update_observed` after a scan) after
-    every change of the observed or predicted map; :meth:`snapshot` is then O(1).
+    Call :meth:`update_cells` with the flat indices of cells whose belief changed (after a scan,
+    ``BeliefChange.new_cells``) or :meth:`update_window` with a changed window after every change
+    of the observed or predicted map; :meth:`snapshot` is then O(1).
     """
 
     def __init__(self, ground_truth: OccupancyGrid, wall_margin_cells: int = DEFAULT_WALL_MARGIN_CELLS) -> None:
@@ -102,93 +103,49 @@ class ExplorationMetrics:
             region = coverage | (near & ~gt_free)
         else:
             region = coverage.copy()
-        self._coverage = coverage
-        self._region = region
-        self._gt_occ_region = ~gt_free & region
+        region.setflags(write=False)
+        #: ``R``, the evaluation region (read-only bool mask)
+        self.evaluation_region = region
         self._coverage_total = int(coverage.sum())
         self._region_total = int(region.sum())
-        self._gt_occ_total = int(self._gt_occ_region.sum())
-        # per-cell state of what each counter currently includes (2-D, C-contiguous)
-        self._observed_seen = np.zeros(self.shape, bool)  # any observed cell, coverage region or not
-        self._states = tuple(np.zeros(self.shape, bool) for _ in range(6))
-        # C∩O, C∩K, C∩K∩right, R∩K, R∩K∩right, R∩P  (|R∩P∩G| is a seventh count over the last state)
+        self._gt_occ_total = int((~gt_free & region).sum())
+        # per cell, the sets it belongs to (fixed by the ground truth) and what each counter includes now
+        self._cell_sets = (coverage * _IN_C | region * _IN_R | (~gt_free & region) * _GT_OCC_IN_R).astype(np.uint8)
+        self._state = np.zeros(self.shape, np.uint8)  # bit k: the cell counts in self._counts[k]
+        # C∩O, C∩K, C∩K∩right, R∩K, R∩K∩right, R∩P, R∩P∩G
         self._counts = np.zeros(7, np.int64)
+        self._thresholds = np.array([PRED_FREE_BELOW, PRED_OBSTACLE_ABOVE, OCCUPIED_IOU_THRESHOLD], np.float32)
 
     def reset(self, observed: np.ndarray, predicted: np.ndarray) -> None:
         """Recount everything from full maps (start of an episode)."""
-        for state in (self._observed_seen, *self._states):
-            state[...] = False
+        self._state[...] = 0
         self._counts[:] = 0
-        self._observed_seen[...] = observed != UNKNOWN
         self.update_window((0, self.shape[0], 0, self.shape[1]), observed, predicted)
 
     def on_belief_change(self, change: BeliefChange) -> None:
-        """Belief subscriber: recount the changed cells (a scan: :meth:`update_observed`; a prediction: :meth:`update_window`)."""
+        """Belief subscriber: recount the changed cells (after a scan exactly the newly observed ones, after a
+        prediction its window)."""
         belief = change.belief
-        if change.observed_changed:
-            self.update_observed(tuple(change.window), belief.observed, belief.predicted)
+        if change.new_cells is not None:
+            self.update_cells(change.new_cells, belief.observed, belief.predicted)
         else:
             self.update_window(tuple(change.window), belief.observed, belief.predicted)
 
     def update_window(self, window: tuple[int, int, int, int], observed: np.ndarray, predicted: np.ndarray) -> None:
         """Update the counters for every cell of the half-open window (r0, r1, c0, c1)."""
-        r0, r1, c0, c1 = window
-        if r1 <= r0 or c1 <= c0:
-            return
-        sel = (slice(r0, r1), slice(c0, c1))
-        self._update(sel, observed[sel], predicted[sel], flat=False)
-
-    def update_observed(self, window: tuple[int, int, int, int], observed: np.ndarray, predicted: np.ndarray) -> None:
-        """Update the counters for the cells of ``window`` that became observed since the last update.
-
-        After a scan only newly observed cells change (they take their observed class), so
-        this touches just those cells instead of the whole scanned window.
-        """
-        r0, r1, c0, c1 = window
-        if r1 <= r0 or c1 <= c0:
-            return
-        rows, cols = np.nonzero((observed[r0:r1, c0:c1] != UNKNOWN) & ~self._observed_seen[r0:r1, c0:c1])
-        idx = (rows + r0) * self.shape[1] + (cols + c0)
-        self._observed_seen.reshape(-1)[idx] = True
-        self.update_cells(idx, observed, predicted)
+        r0, r1, c0, c1 = _clipped(window, self.shape)
+        if r1 > r0 and c1 > c0:
+            _recount_window(r0, r1, c0, c1, observed, predicted, self._cell_sets, self._state, self._counts,
+                            self._thresholds)
 
     def update_cells(self, flat_indices: np.ndarray, observed: np.ndarray, predicted: np.ndarray) -> None:
-        """Update the counters for the given flat cell indices (unique) of the maps."""
+        """Update the counters for the given flat cell indices (``row * W + col``) of the maps."""
         idx = np.asarray(flat_indices, dtype=np.int64)
         if idx.size:
-            self._update(idx, observed.reshape(-1)[idx], predicted.reshape(-1)[idx], flat=True)
-
-    def _update(self, sel, obs: np.ndarray, pred: np.ndarray, flat: bool) -> None:
-        """Replace the selected cells' contributions to every counter by their current ones."""
-
-        def part(array: np.ndarray) -> np.ndarray:
-            return array.reshape(-1)[sel] if flat else array[sel]
-
-        cov, region, gt_occ_region = part(self._coverage), part(self._region), part(self._gt_occ_region)
-        unobserved = obs == UNKNOWN
-        pred_free, pred_obst = classify_prediction(pred)
-        fused_free = np.where(unobserved, pred_free, obs == FREE)
-        fused_obst = np.where(unobserved, pred_obst, obs == OCCUPIED)
-        certain = fused_free | fused_obst
-        right = np.where(gt_occ_region, fused_obst, fused_free)  # inside R, non-free ground truth = gt_occ_region
-        fused_occ = np.where(unobserved, pred >= OCCUPIED_IOU_THRESHOLD, obs == OCCUPIED)
-        new_states = (
-            ~unobserved & cov,
-            certain & cov,
-            certain & cov & right,
-            certain & region,
-            certain & region & right,
-            fused_occ & region,
-        )
-        for k, (state, new) in enumerate(zip(self._states, new_states)):
-            old = part(state)
-            self._counts[k] += int(np.count_nonzero(new)) - int(np.count_nonzero(old))
-            if k == 5:
-                self._counts[6] += int(np.count_nonzero(new & gt_occ_region)) - int(np.count_nonzero(old & gt_occ_region))
-            if flat:
-                state.reshape(-1)[sel] = new
-            else:
-                state[sel] = new
+            if idx.min() < 0 or idx.max() >= self._state.size:
+                raise IndexError(f"flat cell indices must lie in [0, {self._state.size}), got [{idx.min()}, {idx.max()}]")
+            _recount_cells(idx, observed.reshape(-1), predicted.reshape(-1), self._cell_sets.reshape(-1),
+                           self._state.reshape(-1), self._counts, self._thresholds)
 
     @property
     def observed_coverage_cells(self) -> int:
@@ -226,6 +183,79 @@ class ExplorationMetrics:
 
 def _ratio(numerator: int, denominator: int) -> float:
     return numerator / denominator if denominator else 0.0
+
+
+def _clipped(window: tuple[int, int, int, int], shape: tuple[int, int]) -> tuple[int, int, int, int]:
+    r0, r1, c0, c1 = (int(v) for v in window)
+    return max(r0, 0), min(r1, shape[0]), max(c0, 0), min(c1, shape[1])
+
+
+# ---------------------------------------------------------------------- the counting kernels
+# A cell's fixed sets (ExplorationMetrics._cell_sets) and counted sets (ExplorationMetrics._state), as bits.
+# Bit k of the state (k = 0..6) says whether the cell counts in self._counts[k]; the expressions below use
+# bitwise operators on 0/1 integers, not `and` / `or`, so that they compile without branches.
+_IN_C, _IN_R, _GT_OCC_IN_R = 1, 2, 4
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _cell_state(code, p, sets, free_below, obstacle_above, occupied_from):
+    """The state bits of one cell (the seven counted sets it belongs to) from its observed code and probability."""
+    unobserved = int(code == UNKNOWN)
+    fused_free = (unobserved & int(p < free_below)) | int(code == FREE)
+    fused_obst = (unobserved & int(p > obstacle_above)) | int(code == OCCUPIED)
+    fused_occ = (unobserved & int(p >= occupied_from)) | int(code == OCCUPIED)
+    in_c = sets & _IN_C
+    in_r = (sets >> 1) & 1
+    gt_occ = (sets >> 2) & 1
+    certain = fused_free | fused_obst
+    right = (gt_occ & fused_obst) | ((1 - gt_occ) & fused_free)
+    return ((1 - unobserved) & in_c | (certain & in_c) << 1 | (certain & in_c & right) << 2 | (certain & in_r) << 3
+            | (certain & in_r & right) << 4 | (fused_occ & in_r) << 5 | (fused_occ & in_r & gt_occ) << 6)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _with_change(d, new, old):
+    """The seven count changes ``d`` plus those of one cell going from state ``old`` to ``new``."""
+    return ((d[0] + (new & 1) - (old & 1)), d[1] + ((new >> 1) & 1) - ((old >> 1) & 1),
+            d[2] + ((new >> 2) & 1) - ((old >> 2) & 1), d[3] + ((new >> 3) & 1) - ((old >> 3) & 1),
+            d[4] + ((new >> 4) & 1) - ((old >> 4) & 1), d[5] + ((new >> 5) & 1) - ((old >> 5) & 1),
+            d[6] + ((new >> 6) & 1) - ((old >> 6) & 1))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _add_changes(counts, d):
+    for k in range(7):
+        counts[k] += d[k]
+
+
+@numba.njit(cache=True, nogil=True)
+def _recount_window(r0, r1, c0, c1, observed, predicted, cell_sets, state, counts, thresholds):
+    """Recount every cell of a window; adds the change to ``counts``. The inner loop runs over contiguous row
+    slices so that it vectorises."""
+    d = (0, 0, 0, 0, 0, 0, 0)
+    free_below, obstacle_above, occupied_from = thresholds[0], thresholds[1], thresholds[2]
+    for r in range(r0, r1):
+        codes, probabilities, sets, states = observed[r, c0:c1], predicted[r, c0:c1], cell_sets[r, c0:c1], state[r, c0:c1]
+        for j in range(codes.shape[0]):
+            old = np.int64(states[j])
+            new = _cell_state(codes[j], probabilities[j], np.int64(sets[j]), free_below, obstacle_above, occupied_from)
+            states[j] = new
+            d = _with_change(d, new, old)
+    _add_changes(counts, d)
+
+
+@numba.njit(cache=True, nogil=True)
+def _recount_cells(flat_indices, observed, predicted, cell_sets, state, counts, thresholds):
+    """Recount the cells at the given flat indices (all maps flattened); adds the change to ``counts``."""
+    d = (0, 0, 0, 0, 0, 0, 0)
+    free_below, obstacle_above, occupied_from = thresholds[0], thresholds[1], thresholds[2]
+    for k in range(flat_indices.shape[0]):
+        o = flat_indices[k]
+        old = np.int64(state[o])
+        new = _cell_state(observed[o], predicted[o], np.int64(cell_sets[o]), free_below, obstacle_above, occupied_from)
+        state[o] = new
+        d = _with_change(d, new, old)
+    _add_changes(counts, d)
 
 
 # ---------------------------------------------------------------------- reference (the definitions, whole maps)

@@ -351,6 +351,42 @@ def test_every_scan_and_prediction_is_announced_once_with_its_window(floors):
     assert np.array_equal(first.changes[-2][2], belief.observed)  # subscribers see the belief after the change
 
 
+class NewCellsSubscriber:
+    """Copies each announcement's new cells (the buffer is reused after the announcement)."""
+
+    def __init__(self) -> None:
+        self.new_cells: list[np.ndarray | None] = []
+
+    def on_belief_change(self, change) -> None:
+        self.new_cells.append(None if change.new_cells is None else np.array(change.new_cells))
+
+
+@pytest.mark.parametrize("fused", [True, False], ids=["scan_into", "integrate_scan"])
+def test_a_scan_announces_exactly_the_cells_it_observed_first(floors, fused: bool):
+    """BeliefChange.new_cells: the flat indices of the cells that went from UNKNOWN to observed, each once; a
+    prediction announces None. Subscribers (metrics, overview) touch only these cells after a scan."""
+    grid = floors[1]
+    belief = BeliefMap.for_grid(grid)
+    recorder = NewCellsSubscriber()
+    belief.subscribe(recorder)
+    lidar = Lidar(LidarConfig(range_noise_std_m=0.02, dropout_prob=0.1), grid)
+    rng = np.random.default_rng(5)
+    for pose in random_free_poses(grid, 12, rng):
+        before = belief.observed.copy()
+        if fused:
+            _, update = lidar.scan_into(belief, pose, rng)
+        else:
+            update = belief.integrate_scan(pose, lidar.scan(pose, rng))
+        if update.window.is_empty:
+            continue
+        announced = recorder.new_cells[-1]
+        expected = np.flatnonzero(before.reshape(-1) != belief.observed.reshape(-1))
+        assert announced.size == update.newly_observed_cells == expected.size
+        np.testing.assert_array_equal(np.sort(announced), expected)
+        belief.fuse_prediction(grid.cell_of(pose.x_m, pose.y_m), np.full((64, 64), 0.2, np.float32))
+        assert recorder.new_cells[-1] is None
+
+
 def test_a_subscriber_without_the_method_is_refused():
     belief = BeliefMap((4, 4), 0.1)
     with pytest.raises(ConfigError, match="on_belief_change"):

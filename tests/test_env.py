@@ -292,3 +292,45 @@ def test_terminates_when_coverage_target_reached():
 
 def test_version_exported():
     assert senseexpo_gym.__version__
+
+
+def reference_overview(observed: np.ndarray, predicted: np.ndarray, side_px: int) -> np.ndarray:
+    """Channels 0-1 of the overview from whole maps: rounded block means of the grey levels (free 255, unknown 128,
+    wall 0) and of floor(255 p + 1/2), blocks past the map and pixels past it reading unknown grey (128)."""
+    h, w = observed.shape
+    block = math.ceil(max(h, w) / side_px)
+    ph, pw = math.ceil(h / block), math.ceil(w / block)
+    grey = np.full((ph * block, pw * block), 128, np.int64)
+    prob = np.full((ph * block, pw * block), 128, np.int64)
+    grey[:h, :w] = np.array([255, 128, 0])[observed]
+    prob[:h, :w] = np.floor(255.0 * predicted.astype(np.float64) + 0.5)
+    area = block * block
+    out = np.full((2, side_px, side_px), 128, np.int64)
+    for channel, values in enumerate((grey, prob)):
+        out[channel, :ph, :pw] = (values.reshape(ph, block, pw, block).sum(axis=(1, 3)) + area // 2) // area
+    return out.astype(np.uint8)
+
+
+@pytest.mark.parametrize("overview_cells", [64, 100])
+def test_overview_kept_up_cell_by_cell_equals_the_whole_map_picture(overview_cells: int) -> None:
+    """The overview follows every scan (its new cells only) and prediction (its window): after an episode it equals
+    the picture drawn from the final belief maps in one pass."""
+    env = gym.make("SenseExpo-KTH-v0", predictor="smoothing", window_cells=64, overview_cells=overview_cells,
+                   predict_every_steps=3, lidar={"num_beams": 360})
+    try:
+        obs, info = env.reset(seed=3)
+        rng = np.random.default_rng(0)
+        for t in range(60):
+            view = info["planner_view"]
+            if t % 15 == 0:
+                rows, cols = np.nonzero(view.observed == FREE)
+                k = int(rng.integers(rows.size))
+                action = view.action_for_cell(rows[k], cols[k])
+            obs, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                break
+        view = info["planner_view"]
+        assert view.prediction_count >= 10 and (view.observed != UNKNOWN).sum() > 2000
+        np.testing.assert_array_equal(obs["overview"][:2], reference_overview(view.observed, view.predicted, overview_cells))
+    finally:
+        env.close()

@@ -395,7 +395,7 @@ def test_exact_corner_crossing_is_blocked_if_either_side_cell_blocks(blocked: st
     observed = np.ones((12, 12), dtype=np.uint8)
     predicted = np.full((12, 12), 0.5, dtype=np.float32)
     raycast.mark_beams(observed, predicted, np.zeros((12, 12), dtype=bool), row0, col0, directions, 100.0, hits, end_rc,
-                        np.zeros(1, dtype=bool), 0.1, raycast.new_stats())
+                        np.zeros(1, dtype=bool), 0.1, raycast.new_stats(), raycast.new_cells_buffer(raycast.new_cells_rows(12, 12, 1, 100.0)))
     assert observed[5, 5] == FREE and observed[expected_end] == OCCUPIED
     assert (observed == UNKNOWN).sum() == 144 - 2
 

@@ -107,7 +107,7 @@ def test_incremental_metrics_equal_the_reference_at_every_step(env_id, policy_na
         observation, info = env.reset(seed=seed)
         inner = env.unwrapped
         region = reference_evaluation_region(inner.grid)
-        assert np.array_equal(region, inner._metrics._region), "the reference and the counters disagree on R"
+        assert np.array_equal(region, inner._metrics.evaluation_region), "the reference and the counters disagree on R"
         policy = make_episode_policy(PolicySpec(policy_name), env)
         policy.reset(seed)
         steps = 0

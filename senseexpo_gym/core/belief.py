@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple, Protocol, Sequence
 
+import numba
 import numpy as np
 
 from senseexpo_gym.core import raycast
@@ -86,11 +87,16 @@ class BeliefChange(NamedTuple):
         observed_changed: True after a scan (observed codes changed, and so did ``predicted`` on
             those cells); False after a fused prediction (only ``predicted`` changed).
         belief: the belief map, to read its (read-only) ``observed`` / ``predicted`` layers.
+        new_cells: after a scan, the flat indices (``row * W + col``, int64, read-only) of exactly the
+            cells it observed for the first time, so a subscriber can touch those cells instead of
+            scanning the whole window; None after a prediction. Valid during the announcement only
+            (the buffer is reused by the next scan).
     """
 
     window: CellWindow
     observed_changed: bool
     belief: "BeliefMap"
+    new_cells: np.ndarray | None = None
 
 
 class BeliefSubscriber(Protocol):
@@ -149,6 +155,7 @@ class BeliefMap:
         self._was_predicted_view = self._was_predicted.view()
         self._was_predicted_view.setflags(write=False)
         self._subscribers: list[BeliefSubscriber] = []
+        self._new_cells = raycast.new_cells_buffer(1)  # grown on demand by _new_cells_for
         self.reset()
 
     @classmethod
@@ -174,8 +181,8 @@ class BeliefMap:
             raise ConfigError(f"a belief subscriber needs an on_belief_change(change) method, got {type(subscriber).__name__}")
         self._subscribers.append(subscriber)
 
-    def _announce(self, window: CellWindow, observed_changed: bool) -> None:
-        change = BeliefChange(window, observed_changed, self)
+    def _announce(self, window: CellWindow, observed_changed: bool, new_cells: np.ndarray | None = None) -> None:
+        change = BeliefChange(window, observed_changed, self, new_cells)
         for subscriber in self._subscribers:
             subscriber.on_belief_change(change)
 
@@ -215,10 +222,11 @@ class BeliefMap:
             raise ConfigError(f"integrate_scan pose {pose} differs from the pose the scan was taken at {scan.pose}")
         row0, col0 = self.frame.world_to_cell(pose.x_m, pose.y_m)
         stats = raycast.new_stats()
+        max_t = scan.max_range_m / self.resolution_m
         raycast.mark_beams(
             self._observed, self._predicted, self.coverage_mask, row0, col0, scan.directions,
-            scan.max_range_m / self.resolution_m, scan.hits, scan.end_cells_rc, scan.dropped,
-            self.free_probability_threshold, stats,
+            max_t, scan.hits, scan.end_cells_rc, scan.dropped,
+            self.free_probability_threshold, stats, self._new_cells_for(scan.num_beams, max_t),
         )
         return self._commit_stats(stats)
 
@@ -233,9 +241,17 @@ class BeliefMap:
         if cast.frame != self.frame:
             raise ConfigError(f"the beams are cast on a grid with frame {cast.frame}, the belief map has {self.frame}")
         stats = raycast.new_stats()
+        new_cells = self._new_cells_for(int(cast.offsets_rad.shape[0]), cast.max_range_cells)
         raycast.cast_and_mark_beams(*cast.geometry_arguments(), self._observed, self._predicted, self.coverage_mask,
-                                    self.free_probability_threshold, stats, *cast.output_arguments())
+                                    self.free_probability_threshold, stats, new_cells, *cast.output_arguments())
         return self._commit_stats(stats)
+
+    def _new_cells_for(self, num_beams: int, max_t: float) -> np.ndarray:
+        """The new-cells buffer, grown (once) to hold what a scan of ``num_beams`` beams reaching ``max_t`` cells can observe."""
+        rows = raycast.new_cells_rows(self.shape[0], self.shape[1], num_beams, max_t)
+        if self._new_cells.shape[0] < rows:
+            self._new_cells = raycast.new_cells_buffer(rows)
+        return self._new_cells
 
     def _commit_stats(self, stats: np.ndarray) -> BeliefUpdate:
         """Fold a marking kernel's statistics into the counters and describe the update."""
@@ -249,7 +265,9 @@ class BeliefMap:
         self.predicted_free_coverage_cells += pred_delta
         window = CellWindow(int(stats[raycast.STAT_ROW_MIN]), int(stats[raycast.STAT_ROW_MAX]) + 1,
                             int(stats[raycast.STAT_COL_MIN]), int(stats[raycast.STAT_COL_MAX]) + 1)
-        self._announce(window, observed_changed=True)
+        new_cells = self._new_cells[:new_observed, 0]
+        new_cells.flags.writeable = False
+        self._announce(window, observed_changed=True, new_cells=new_cells)
         return BeliefUpdate(window, new_observed, int(stats[raycast.STAT_NEW_FREE]),
                             int(stats[raycast.STAT_NEW_OCCUPIED]), new_coverage, pred_delta)
 
@@ -359,17 +377,36 @@ def encode_window_into(observed: np.ndarray, centre_rc: tuple[int, int], out: np
             and out.shape[0] == 3 and out.shape[1] == out.shape[2] and out.shape[1] >= 1):
         raise ConfigError(f"local window buffer must be a float32 or uint8 (3, S, S) array, got "
                           f"{getattr(out, 'dtype', type(out).__name__)} {getattr(out, 'shape', '')}")
-    on = 255 if out.dtype == np.uint8 else 1
+    r, c = _as_cell(centre_rc)
     s = out.shape[1]
-    on_map, in_window = window_bounds(observed.shape, centre_rc, s)
-    if on_map.is_empty or (in_window.r1 - in_window.r0, in_window.c1 - in_window.c0) != (s, s):  # partly off the map
-        out[0] = 0
-        out[1] = on
-        out[2] = 0
-        if on_map.is_empty:
-            return out
-    window = observed[on_map.slices]
-    rows, cols = in_window.slices
-    for channel, code in enumerate((FREE, UNKNOWN, OCCUPIED)):  # channel order = code order
-        np.multiply(window == code, on, out=out[channel, rows, cols], casting="unsafe")
+    _encode_window(observed, r - s // 2, c - s // 2, out, out.dtype.type(255 if out.dtype == np.uint8 else 1))
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _encode_window(observed, top, left, out, on):
+    """One pass of :func:`encode_window_into`: channel k of each window cell is ``on`` where its code is k
+    (FREE=0, UNKNOWN=1, OCCUPIED=2, the channel order), off-map cells uncertain. The inner loops run over
+    contiguous row slices so that they vectorise."""
+    h, w = observed.shape
+    s = out.shape[1]
+    zero = on - on
+    c0 = min(max(-left, 0), s)  # window columns [c0, c1) lie on the map
+    c1 = max(min(w - left, s), c0)
+    for i in range(s):
+        r = top + i
+        if r < 0 or r >= h:
+            c_off0, c_off1 = s, s  # the whole row is off the map
+        else:
+            c_off0, c_off1 = c0, c1
+            row = observed[r, left + c0:left + c1]
+            for code in range(3):
+                dst = out[code, i, c0:c1]
+                for j in range(row.shape[0]):
+                    dst[j] = on if row[j] == code else zero
+        out[0, i, :c_off0] = zero
+        out[1, i, :c_off0] = on
+        out[2, i, :c_off0] = zero
+        out[0, i, c_off1:] = zero
+        out[1, i, c_off1:] = on
+        out[2, i, c_off1:] = zero

@@ -61,6 +61,9 @@ class GridFrame:
     # ------------------------------------------------------------------ world <-> cell
     def world_to_cell(self, x_m: float | np.ndarray, y_m: float | np.ndarray) -> tuple:
         """World metres to continuous cell coordinates (row, col), floats (arrays for array input)."""
+        if isinstance(x_m, (float, int)) and isinstance(y_m, (float, int)):  # scalars: the same float64 arithmetic, no arrays
+            return (self.shape[0] - (float(y_m) - self.origin_m[1]) / self.resolution_m,
+                    (float(x_m) - self.origin_m[0]) / self.resolution_m)
         col = (np.asarray(x_m, dtype=float) - self.origin_m[0]) / self.resolution_m
         row = self.shape[0] - (np.asarray(y_m, dtype=float) - self.origin_m[1]) / self.resolution_m
         if np.ndim(col) == 0:
@@ -69,6 +72,9 @@ class GridFrame:
 
     def cell_to_world(self, row: float | np.ndarray, col: float | np.ndarray) -> tuple:
         """Continuous cell coordinates to world metres; pass ``r + 0.5`` for the centre of cell ``r``."""
+        if isinstance(row, (float, int)) and isinstance(col, (float, int)):  # scalars: the same float64 arithmetic, no arrays
+            return (self.origin_m[0] + float(col) * self.resolution_m,
+                    self.origin_m[1] + (self.shape[0] - float(row)) * self.resolution_m)
         x = self.origin_m[0] + np.asarray(col, dtype=float) * self.resolution_m
         y = self.origin_m[1] + (self.shape[0] - np.asarray(row, dtype=float)) * self.resolution_m
         if np.ndim(x) == 0:

@@ -197,12 +197,16 @@ def _trace_beam(blocking, height, width, row0, col0, d_row, d_col, max_t, target
     return t, True, r, c, n_new
 
 
-@numba.njit(cache=True, nogil=True)
-def _new_cells_buffer(height, width, num_beams, max_t):
-    """Room for every cell a scan can newly observe: each cell at most once, each beam at most
+def new_cells_rows(height: int, width: int, num_beams: int, max_t: float) -> int:
+    """Rows a new-cells buffer needs for one scan: each cell at most once, each beam at most
     ``max_t * (|d_row| + |d_col|) + 2`` crossings (<= 1.5 max_t + 2) plus its start and hit cells."""
     per_beam = int(1.5 * min(max_t, 4.0 * (height + width))) + 4
-    return np.empty((min(height * width, num_beams * per_beam), 3), dtype=np.int64)
+    return max(1, min(height * width, num_beams * per_beam))
+
+
+def new_cells_buffer(rows: int) -> np.ndarray:
+    """A (rows, 3) int64 buffer the marking kernels fill with ``(flat index, row, col)`` of each newly observed cell."""
+    return np.empty((rows, 3), dtype=np.int64)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -252,20 +256,16 @@ def _beam_geometry(heading, offsets, offset_cos, offset_sin, out_angles, out_dir
 
 @numba.njit(cache=True, nogil=True)
 def _cast(blocking, row0, col0, heading, offsets, offset_cos, offset_sin, max_t, resolution_m, max_range_m, skip,
-          observed, predicted, coverage, free_threshold, stats,
+          observed, predicted, coverage, free_threshold, stats, new_cells,
           out_angles, out_directions, out_ranges_m, out_hits, out_end_rc):
     """Cast every beam on the padded ``blocking`` mask and, unless ``observed`` is None, mark the beams
     not ``skip``-ped on the belief maps. Outputs per beam: world angle, direction, range in metres
-    (``max_range_m`` without a hit or when skipped), hit flag (False when skipped), end cell."""
+    (``max_range_m`` without a hit or when skipped), hit flag (False when skipped), end cell. ``new_cells``
+    (:func:`new_cells_buffer` of :func:`new_cells_rows` rows) receives the newly observed cells."""
     height = blocking.shape[0] - 2
     width = blocking.shape[1] - 2
     flat_blocking = blocking.reshape(blocking.size)
-    if observed is not None:
-        flat_observed = observed.reshape(observed.size)
-        new_cells = _new_cells_buffer(height, width, offsets.shape[0], max_t)
-    else:
-        flat_observed = None
-        new_cells = np.empty((1, 3), dtype=np.int64)
+    flat_observed = None if observed is None else observed.reshape(observed.size)
     n_new = 0
     _beam_geometry(heading, offsets, offset_cos, offset_sin, out_angles, out_directions)
     for i in range(offsets.shape[0]):
@@ -292,26 +292,28 @@ def cast_beams(blocking, row0, col0, heading, offsets, offset_cos, offset_sin, m
                skip, out_angles, out_directions, out_ranges_m, out_hits, out_end_rc):
     """Sensor only: angle, direction, range, hit flag and end cell of each beam (see :func:`_cast`)."""
     _cast(blocking, row0, col0, heading, offsets, offset_cos, offset_sin, max_t, resolution_m, max_range_m, skip,
-          None, None, None, 0.0, None, out_angles, out_directions, out_ranges_m, out_hits, out_end_rc)
-
-
-@numba.njit(cache=True, nogil=True)
-def cast_and_mark_beams(blocking, row0, col0, heading, offsets, offset_cos, offset_sin, max_t, resolution_m,
-                        max_range_m, skip, observed, predicted, coverage, free_threshold, stats,
-                        out_angles, out_directions, out_ranges_m, out_hits, out_end_rc):
-    """Sensor and belief update fused in one pass (see :func:`_cast`); adds the update to ``stats``."""
-    _cast(blocking, row0, col0, heading, offsets, offset_cos, offset_sin, max_t, resolution_m, max_range_m, skip,
-          observed, predicted, coverage, free_threshold, stats,
+          None, None, None, 0.0, None, np.empty((1, 3), dtype=np.int64),
           out_angles, out_directions, out_ranges_m, out_hits, out_end_rc)
 
 
 @numba.njit(cache=True, nogil=True)
-def mark_beams(observed, predicted, coverage, row0, col0, directions, max_t, hits, end_rc, skip, free_threshold, stats):
-    """Belief update from a recorded scan: walk each beam to its end cell (hits) or to max range, marking cells."""
+def cast_and_mark_beams(blocking, row0, col0, heading, offsets, offset_cos, offset_sin, max_t, resolution_m,
+                        max_range_m, skip, observed, predicted, coverage, free_threshold, stats, new_cells,
+                        out_angles, out_directions, out_ranges_m, out_hits, out_end_rc):
+    """Sensor and belief update fused in one pass (see :func:`_cast`); adds the update to ``stats``."""
+    _cast(blocking, row0, col0, heading, offsets, offset_cos, offset_sin, max_t, resolution_m, max_range_m, skip,
+          observed, predicted, coverage, free_threshold, stats, new_cells,
+          out_angles, out_directions, out_ranges_m, out_hits, out_end_rc)
+
+
+@numba.njit(cache=True, nogil=True)
+def mark_beams(observed, predicted, coverage, row0, col0, directions, max_t, hits, end_rc, skip, free_threshold, stats,
+               new_cells):
+    """Belief update from a recorded scan: walk each beam to its end cell (hits) or to max range, marking cells
+    (the newly observed ones also go to ``new_cells``, as in :func:`_cast`)."""
     height = observed.shape[0]
     width = observed.shape[1]
     flat_observed = observed.reshape(observed.size)
-    new_cells = _new_cells_buffer(height, width, directions.shape[0], max_t)
     n_new = 0
     for i in range(directions.shape[0]):
         if skip[i]:

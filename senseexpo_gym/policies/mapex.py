@@ -406,6 +406,8 @@ class _GainCaster:
         self.scratch_probabilities = np.empty((h, w), dtype=np.float32)  # the kernel writes it; never read
         self.no_coverage = np.zeros((h, w), dtype=np.bool_)
         self.no_coverage.setflags(write=False)
+        self.new_cells = raycast.new_cells_buffer(raycast.new_cells_rows(h, w, int(self.offsets_rad.shape[0]),
+                                                                         self.range_m / view.frame.resolution_m))
         self.view = view
         self.variance = prediction.variance
 
@@ -420,22 +422,20 @@ class _GainCaster:
                             self.range_m, self.dropped)
             stats = raycast.new_stats()
             raycast.cast_and_mark_beams(*cast.geometry_arguments(), self.seen, self.scratch_probabilities, self.no_coverage,
-                                        0.5, stats, *cast.output_arguments())
-            if stats[raycast.STAT_NEW_OBSERVED] > 0:
-                r0, r1 = int(stats[raycast.STAT_ROW_MIN]), int(stats[raycast.STAT_ROW_MAX]) + 1
-                c0, c1 = int(stats[raycast.STAT_COL_MIN]), int(stats[raycast.STAT_COL_MAX]) + 1
-                # The variance is 0 on observed cells, so summing over every visible cell counts the unknown ones only.
-                out[i] = _sum_where_seen(self.seen, self.variance, r0, r1, c0, c1)
-                self.seen[r0:r1, c0:c1] = UNKNOWN  # every cell the cast marked lies in its window
+                                        0.5, stats, self.new_cells, *cast.output_arguments())
+            # The variance is 0 on observed cells, so summing over every visible cell counts the unknown ones only.
+            out[i] = _sum_and_forget(self.seen, self.variance, self.new_cells, int(stats[raycast.STAT_NEW_OBSERVED]))
         return out
 
 
 @numba.njit(cache=True, nogil=True)
-def _sum_where_seen(seen, values, r0, r1, c0, c1):  # pragma: no cover - compiled
-    """Sum of ``values`` over the cells of the window that the scan marked (no longer UNKNOWN)."""
+def _sum_and_forget(seen, values, new_cells, n_new):  # pragma: no cover - compiled
+    """Sum of ``values`` over the ``n_new`` cells the cast marked (``new_cells`` rows: flat index, row, col),
+    which are then UNKNOWN again in ``seen``, ready for the next cast."""
     total = 0.0
-    for r in range(r0, r1):
-        for c in range(c0, c1):
-            if seen[r, c] != 1:  # UNKNOWN
-                total += values[r, c]
+    for k in range(n_new):
+        r = new_cells[k, 1]
+        c = new_cells[k, 2]
+        total += values[r, c]
+        seen[r, c] = 1  # UNKNOWN
     return total
