@@ -204,3 +204,45 @@ def test_oracle_ceiling_default_planner_explores_a_real_floor_to_the_end():
     assert info["coverage"] >= 0.95, info["coverage"]
     assert info["step"] < 3000 and (policy.done or info["exploration_complete"] or info["coverage"] == 1.0)
     env.close()
+
+
+# ---------------------------------------------------------------------- the grid DBSCAN
+@pytest.mark.parametrize("eps_m, min_samples", [(0.3, 3), (0.3, 1), (0.15, 2), (0.5, 6), (0.2, 4)])
+def test_grid_dbscan_gives_scikit_learns_labels_on_real_frontiers(eps_m: float, min_samples: int) -> None:
+    """dbscan_cells replaces sklearn's DBSCAN in the planner: the same labels (cluster numbers, border points, noise)
+    on the frontier points of partly explored real floors, at the planner's eps (0.3 m / 0.1 m, just under 3 cells)."""
+    from sklearn.cluster import DBSCAN
+
+    from senseexpo_gym.policies.grid_dbscan import dbscan_cells
+
+    env = gymnasium.make("SenseExpo-KTH-v0", predictor="smoothing", window_cells=64, overview_cells=32)
+    try:
+        for seed in (0, 1):
+            view = run_policy(env, make_policy("nearest_frontier"), 40, seed=seed)["last"]["planner_view"]
+            points = np.argwhere(SenseExpoFrontierPolicy().frontier_points(view.observed, view.predicted))
+            assert len(points) > 50
+            eps_cells = eps_m / view.resolution_m
+            expected = DBSCAN(eps=eps_cells, min_samples=min_samples).fit(points).labels_
+            np.testing.assert_array_equal(dbscan_cells(points, eps_cells, min_samples), expected)
+    finally:
+        env.close()
+
+
+def test_grid_dbscan_border_points_noise_and_bad_input() -> None:
+    from sklearn.cluster import DBSCAN
+
+    from senseexpo_gym.policies.grid_dbscan import dbscan_cells, neighbourhood_offsets
+
+    rng = np.random.default_rng(3)
+    points = np.unique(rng.integers(0, 25, (160, 2)), axis=0)
+    rng.shuffle(points)  # any order: the labels follow the order given, as scikit-learn's do
+    for eps, m in [(1.0, 3), (1.5, 4), (2.0, 5), (2.9999999999999996, 8), (3.0, 8)]:
+        np.testing.assert_array_equal(dbscan_cells(points, eps, m), DBSCAN(eps=eps, min_samples=m).fit(points).labels_)
+    assert len(neighbourhood_offsets(2.9999999999999996)) == 25 and len(neighbourhood_offsets(3.0)) == 29
+    assert dbscan_cells(np.zeros((0, 2), np.int64), 3.0, 2).shape == (0,)
+    with pytest.raises(ConfigError, match="distinct"):
+        dbscan_cells(np.array([[1, 1], [1, 1]]), 2.0, 1)
+    with pytest.raises(ConfigError, match="integer"):
+        dbscan_cells(np.array([[1.5, 1.0]]), 2.0, 1)
+    with pytest.raises(ConfigError, match="eps_cells"):
+        dbscan_cells(np.array([[1, 1]]), 0.0, 1)

@@ -78,6 +78,7 @@ from senseexpo_gym.core.planner_view import PlannerView
 from senseexpo_gym.core.completion import snap_goal_cell
 from senseexpo_gym.policies.base import (
     OPEN_REGION, ExplorationPolicy, FrontierGoal, PolicyConfig, discs_mask, is_real, nearest_open_frontier_goal)
+from senseexpo_gym.policies.grid_dbscan import dbscan_cells
 from senseexpo_gym.policies.path_costs import path_costs_to_m
 
 FREE_REGIONS = ("observed", "predicted")
@@ -198,7 +199,6 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
 
     def __init__(self, config: SenseExpoFrontierConfig | None = None) -> None:
         super().__init__(config or SenseExpoFrontierConfig())
-        self._dbscan = _dbscan_class()  # imported here, so the first goal selection is not charged for it
 
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
@@ -395,7 +395,7 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
         cells = np.argwhere(points)
         if cells.shape[0] == 0:
             return None
-        labels = self._dbscan(eps=self.config.dbscan_eps_m / resolution_m, min_samples=min_samples).fit(cells).labels_
+        labels = dbscan_cells(cells, self.config.dbscan_eps_m / resolution_m, min_samples)
         keep = labels >= 0
         if not keep.any():
             return None
@@ -478,13 +478,6 @@ def _best_reachable(clusters: FrontierClusters, allowed: np.ndarray, standable: 
         if cell is not None:
             return FrontierGoal(cell_rc=cell, members_rc=clusters.members_rc[k], score=float(clusters.utilities[k]), source=source)
     return None
-
-
-def _dbscan_class() -> type:
-    """scikit-learn's DBSCAN, imported on first use (scikit-learn is slow to import)."""
-    from sklearn.cluster import DBSCAN
-
-    return DBSCAN
 
 
 def _no_clusters() -> FrontierClusters:
