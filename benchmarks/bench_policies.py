@@ -4,7 +4,9 @@ The belief is built with the library's own components: the lidar scans the groun
 the published start pose and from random reachable poses nearby (a partly explored floor), the
 belief map integrates the scans, the smoothing predictor's local windows are fused into the
 predicted map, and the navigator's inflated cost map gives ``cost_weights``. Each policy then
-selects a goal from scratch (``select_goal``) several times; the median is reported.
+selects a goal from scratch (``select_goal``) several times; the median is reported. Each floor is
+measured at an early belief (``--scans`` within 15 m of the start) and at a mid-episode one
+(``--mid-scans`` within ``--mid-radius-m``).
 
 Baseline in the same run: the random-frontier policy, i.e. the work every frontier policy
 shares (reachability + observed frontier regions); plus, for the path costs, scikit-image's
@@ -108,8 +110,8 @@ def median_ms(fn, repeats: int) -> float:
     return 1e3 * statistics.median(times)
 
 
-def bench_floor(floor: str, scans: int, repeats: int) -> None:
-    view, explored = partly_explored_view(floor, scans)
+def bench_floor(floor: str, scans: int, repeats: int, radius_m: float = 15.0) -> None:
+    view, explored = partly_explored_view(floor, scans, radius_m=radius_m)
     h, w = view.shape
     print(f"\nfloor {floor}: {h} x {w} cells at {RESOLUTION_M} m, {explored:.0%} of the coverage region observed, "
           f"{int((view.observed == FREE).sum())} observed free cells")
@@ -223,7 +225,7 @@ def main() -> None:
     parser.add_argument("--floors", nargs="+", default=["50015847", "50010535_PLAN1", "50052750"])
     parser.add_argument("--scans", type=int, default=12)
     parser.add_argument("--repeats", type=int, default=7)
-    parser.add_argument("--mid-scans", type=int, default=80, help="scans of the mid-episode belief (MapEx section)")
+    parser.add_argument("--mid-scans", type=int, default=80, help="scans of the mid-episode belief (every policy, and the MapEx section)")
     parser.add_argument("--mid-radius-m", type=float, default=45.0, help="scan poses within this distance of the start (mid-episode belief)")
     parser.add_argument("--refresh-scans", type=int, default=5, help="scans between two refreshes of the MapEx prediction")
     parser.add_argument("--mapex-predictor", default="lama-s", help="predictor for the refresh timing besides smoothing; 'none' skips it")
@@ -232,6 +234,7 @@ def main() -> None:
     for floor in args.floors:
         if not args.mapex_only:
             bench_floor(floor, args.scans, args.repeats)
+            bench_floor(floor, args.mid_scans, args.repeats, args.mid_radius_m)
         bench_mapex(floor, args.scans, 15.0, args.refresh_scans, args.repeats, "none")
         bench_mapex(floor, args.mid_scans, args.mid_radius_m, args.refresh_scans, args.repeats, args.mapex_predictor)
 
