@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -296,14 +297,15 @@ def test_version_exported():
 
 def reference_overview(observed: np.ndarray, predicted: np.ndarray, side_px: int) -> np.ndarray:
     """Channels 0-1 of the overview from whole maps: rounded block means of the grey levels (free 255, unknown 128,
-    wall 0) and of floor(255 p + 1/2), blocks past the map and pixels past it reading unknown grey (128)."""
+    wall 0) and of the observation's probability bytes (cv2.convertScaleAbs, the predicted window's conversion), blocks
+    past the map and pixels past it reading unknown grey (128)."""
     h, w = observed.shape
     block = math.ceil(max(h, w) / side_px)
     ph, pw = math.ceil(h / block), math.ceil(w / block)
     grey = np.full((ph * block, pw * block), 128, np.int64)
     prob = np.full((ph * block, pw * block), 128, np.int64)
     grey[:h, :w] = np.array([255, 128, 0])[observed]
-    prob[:h, :w] = np.floor(255.0 * predicted.astype(np.float64) + 0.5)
+    prob[:h, :w] = cv2.convertScaleAbs(np.ascontiguousarray(predicted), alpha=255.0)
     area = block * block
     out = np.full((2, side_px, side_px), 128, np.int64)
     for channel, values in enumerate((grey, prob)):
@@ -334,3 +336,14 @@ def test_overview_kept_up_cell_by_cell_equals_the_whole_map_picture(overview_cel
         np.testing.assert_array_equal(obs["overview"][:2], reference_overview(view.observed, view.predicted, overview_cells))
     finally:
         env.close()
+
+
+def test_overview_probability_bytes_are_the_observation_windows_bytes() -> None:
+    """One conversion p -> byte everywhere: with one cell per pixel the overview's predicted channel equals
+    cv2.convertScaleAbs of the probabilities, ties (k + 1/2) / 255 included, which round half to even."""
+    from senseexpo_gym.envs.overview import BlockOverview
+
+    probabilities = np.clip(np.arange(40 * 40, dtype=np.float64) % 511 / 510, 0, 1).astype(np.float32).reshape(40, 40)
+    overview = BlockOverview((40, 40), 40)
+    overview.update(np.ones((40, 40), np.uint8), probabilities)
+    np.testing.assert_array_equal(overview.image((0, 0))[1], cv2.convertScaleAbs(probabilities, alpha=255.0))

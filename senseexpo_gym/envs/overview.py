@@ -18,6 +18,7 @@ from senseexpo_gym.core.belief import BeliefChange
 
 OBSERVED_GREY = np.array([255, 128, 0], np.uint8)  # by code FREE / UNKNOWN / OCCUPIED
 UNKNOWN_GREY = 128
+_BYTE_SCALE = np.float32(255.0)  # p -> round(255 p) in float32, as cv2.convertScaleAbs(p, alpha=255)
 
 
 class BlockOverview:
@@ -71,7 +72,8 @@ class BlockOverview:
 @numba.njit(cache=True, nogil=True)
 def _redraw_block_range(observed, predicted, image, block, pr0, pr1, pc0, pc1, with_grey):
     """Redraw pixels [pr0, pr1) x [pc0, pc1): each the rounded means over its block of the observed grey levels
-    (unless not ``with_grey``) and of ``floor(255 p + 1/2)``; block cells off the map count as unknown grey."""
+    (unless not ``with_grey``) and of the probability byte ``round(255 p)`` (float32, half to even: the conversion
+    ``cv2.convertScaleAbs`` gives the observation's predicted window); block cells off the map count as unknown grey."""
     h, w = observed.shape
     area = block * block
     num_px = pc1 - pc0
@@ -97,7 +99,7 @@ def _redraw_block_range(observed, predicted, image, block, pr0, pr1, pc0, pc1, w
                 for j in range(px * block, min((px + 1) * block, n)):
                     if with_grey:
                         grey += OBSERVED_GREY[codes[j]]
-                    pred += int(255.0 * probabilities[j] + 0.5)
+                    pred += round(_BYTE_SCALE * probabilities[j])
                 grey_sums[px] += grey
                 pred_sums[px] += pred
         for px in range(num_px):

@@ -437,5 +437,5 @@ def _sum_and_forget(seen, values, new_cells, n_new):  # pragma: no cover - compi
         r = new_cells[k, 1]
         c = new_cells[k, 2]
         total += values[r, c]
-        seen[r, c] = 1  # UNKNOWN
+        seen[r, c] = UNKNOWN
     return total
