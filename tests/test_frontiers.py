@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from senseexpo_gym.core.frontiers import FrontierTracker, frontier_mask, frontier_regions
+from senseexpo_gym.core.frontiers import FrontierTracker, frontier_mask, frontier_regions, mask_cells_rc
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN
 from senseexpo_gym.errors import ConfigError, MapContentError
 
@@ -76,6 +76,41 @@ def test_frontier_regions_merge_nearby_fragments():
     assert frontier_regions(observed, 4, merge_radius_cells=2).count == 1
     with pytest.raises(ConfigError):
         frontier_regions(observed, 1, merge_radius_cells=-1)
+
+
+@pytest.mark.parametrize("merge_radius_cells", [0, 2])
+def test_frontier_regions_equal_a_connected_component_labelling_of_a_real_frontier(kth_floor_observed, merge_radius_cells):
+    """Members (row-major), sizes and centroids against scipy's labelling of the (dilated) frontier mask.
+
+    The region order is OpenCV's (its block-based scan), so regions are matched by their first cell."""
+    from scipy import ndimage
+
+    observed, _ = kth_floor_observed
+    mask = frontier_mask(observed)
+    image = ndimage.binary_dilation(mask, structure=disc_structure(merge_radius_cells)) if merge_radius_cells else mask
+    labels, count = ndimage.label(image, structure=np.ones((3, 3), bool))  # 8-connected, numbered in raster order
+    cells = np.argwhere(mask)
+    cell_labels = labels[cells[:, 0], cells[:, 1]]
+    expected = [cells[cell_labels == k] for k in range(1, count + 1)]
+    expected = [m for m in expected if len(m) >= 3]
+    regions = frontier_regions(observed, 3, merge_radius_cells)
+    assert regions.count == len(expected) > 3
+    region_of_first_cell = {tuple(regions.members_rc(k)[0]): k for k in range(regions.count)}
+    for members in expected:
+        k = region_of_first_cell[tuple(members[0])]
+        assert np.array_equal(regions.members_rc(k), members)  # row-major within a region
+        assert regions.sizes_cells[k] == len(members)
+        np.testing.assert_allclose(regions.centroids_rc[k], members.mean(axis=0), rtol=0, atol=1e-12)
+        assert np.all(regions.labels[members[:, 0], members[:, 1]] == k)
+    assert (regions.labels >= 0).sum() == sum(len(m) for m in expected)
+    assert np.array_equal(mask_cells_rc(mask), cells) and mask_cells_rc(mask[5:-7, 3:-2]).tolist() == np.argwhere(mask[5:-7, 3:-2]).tolist()
+
+
+def disc_structure(radius_cells: int) -> np.ndarray:
+    """OpenCV's MORPH_ELLIPSE structuring element of side 2r + 1, as a bool array."""
+    import cv2
+
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius_cells + 1, 2 * radius_cells + 1)).astype(bool)
 
 
 def test_bad_observed_maps_raise_library_errors():

@@ -15,7 +15,7 @@ from senseexpo_gym.policies import (
 from senseexpo_gym.policies.path_costs import best_gain_per_cost, path_cost_field_m, path_costs_to_m, reachable_mask
 from senseexpo_gym.predictors.base import Predictor
 from senseexpo_gym.predictors.heuristic import UniformPredictor
-from scenes import RES_M, brute_force_boundary, info_for, planner_view, random_belief
+from scenes import RES_M, brute_force_boundary, info_for, planner_view, random_belief, run_policy
 
 
 def make_view(observed, predicted=None, robot_rc=(5, 5), sensor_range_m=4.0, step=0, unknown_cost=2.0, **fields):
@@ -181,11 +181,12 @@ def test_nearest_frontier_is_path_nearest_not_euclid_nearest():
     assert goal_cell(NearestFrontierPolicy(), make_view(observed, robot_rc=robot)) == (7, 57)
 
 
-def test_path_cost_field_matches_scikit_image_mcp_geometric():
+@pytest.mark.parametrize("low, high", [(1.0, 4.0), (1e-3, 1e3)])  # the bucket queue; a range too wide for it (the heap)
+def test_path_cost_field_matches_scikit_image_mcp_geometric(low, high):
     from skimage.graph import MCP_Geometric
 
     rng = np.random.default_rng(5)
-    weights = rng.uniform(1.0, 4.0, size=(50, 70)).astype(np.float32)
+    weights = rng.uniform(low, high, size=(50, 70)).astype(np.float32)
     weights[rng.random((50, 70)) < 0.25] = np.inf
     weights[20, 30] = 1.0
     field = path_cost_field_m(weights, (20, 30), RES_M)
@@ -199,6 +200,53 @@ def test_path_cost_field_matches_scikit_image_mcp_geometric():
     partial = path_cost_field_m(weights, (20, 30), RES_M, targets)
     np.testing.assert_allclose(partial[targets[:, 0], targets[:, 1]], field[targets[:, 0], targets[:, 1]])
     assert np.isfinite(partial).sum() < reached.sum()
+
+
+@pytest.mark.parametrize("weights_kind", ["uniform_float32", "cost_map_levels", "uniform_float64"])
+def test_bucket_queue_search_equals_the_binary_heap_search(weights_kind, monkeypatch):
+    """Dial's bucket queue gives the heap's costs to the last bit, and the same early stops and ties."""
+    from senseexpo_gym.policies import path_costs
+
+    def searches(*args, **kwargs):
+        dial = fn(*args, **kwargs)
+        monkeypatch.setattr(path_costs, "MAX_BUCKETS", 0)  # forces the binary-heap search
+        heap = fn(*args, **kwargs)
+        monkeypatch.undo()
+        return dial, heap
+
+    rng = np.random.default_rng(3)
+    for trial in range(40):
+        h, w = rng.integers(5, 50, size=2)
+        if weights_kind == "uniform_float32":
+            weights = rng.uniform(1.0, 4.0, size=(h, w)).astype(np.float32)
+        elif weights_kind == "cost_map_levels":  # free / unknown levels of the navigator's map: many exact ties
+            weights = rng.choice(np.array([1.0, 3.0], np.float32), size=(h, w))
+        else:
+            weights = rng.uniform(0.3, 2.0, size=(h, w))
+        weights[rng.random((h, w)) < 0.2] = np.inf
+        robot = (int(rng.integers(h)), int(rng.integers(w)))
+        weights[robot] = 1.0
+        targets = rng.integers(0, [h, w], size=(int(rng.integers(1, 12)), 2))
+        gains = rng.uniform(0.0, 5.0, size=len(targets)) * (rng.random(len(targets)) < 0.8)
+        fn = path_cost_field_m
+        for args in ((), (targets,), (targets, True)):
+            dial, heap = searches(weights, robot, RES_M, *args)
+            assert np.array_equal(dial, heap), (trial, len(args))
+        fn = best_gain_per_cost
+        for also in (None, (int(rng.integers(h)), int(rng.integers(w)))):
+            dial, heap = searches(weights, robot, RES_M, targets, gains, 0.5, also_cost_rc=also)
+            assert dial == heap, trial
+    if weights_kind == "cost_map_levels":  # the navigator's cost map of a partly explored KTH floor, every settled cost
+        import gymnasium
+
+        env = gymnasium.make("SenseExpo-KTH-v0", predictor="smoothing", window_cells=64, overview_cells=32)
+        try:
+            view = run_policy(env, NearestFrontierPolicy(), 40, seed=0)["last"]["planner_view"]
+        finally:
+            env.close()
+        fn = path_cost_field_m
+        dial, heap = searches(view.cost_weights, view.robot_cell, view.resolution_m)
+        assert np.isfinite(dial).sum() > 5000 and np.array_equal(dial, heap)
 
 
 def test_best_gain_per_cost_equals_brute_force():
@@ -215,9 +263,13 @@ def test_best_gain_per_cost_equals_brute_force():
         if not np.isfinite(scores).any():
             assert found is None
             continue
-        index, cost_m, score = found
+        index, cost_m, score, _ = found
         assert score == pytest.approx(scores.max())
         assert cost_m == pytest.approx(costs[index]) and scores[index] == pytest.approx(scores.max())
+        # a cell whose cost the caller needs as well is settled before the search stops (inf when unreachable)
+        also = (int(rng.integers(40)), int(rng.integers(50)))
+        also_cost = best_gain_per_cost(weights, (20, 25), RES_M, targets, gains, 0.5, also_cost_rc=also).also_cost_m
+        assert also_cost == path_costs_to_m(weights, (20, 25), RES_M, np.array([also]))[0]
 
 
 # ---------------------------------------------------------------------- MapEx

@@ -246,3 +246,37 @@ def test_grid_dbscan_border_points_noise_and_bad_input() -> None:
         dbscan_cells(np.array([[1.5, 1.0]]), 2.0, 1)
     with pytest.raises(ConfigError, match="eps_cells"):
         dbscan_cells(np.array([[1, 1]]), 0.0, 1)
+
+
+# ---------------------------------------------------------------------- the early-stopping selection
+def test_ratio_selection_stops_early_but_picks_the_goal_full_costing_picks():
+    """The default (ratio) selection stops its Dijkstra once no farther cluster can win: on real beliefs of a KTH
+    floor it picks the cluster, utility and current-goal cost that costing every cluster gives."""
+    env = gymnasium.make("SenseExpo-KTH-v0", predictor="smoothing", window_cells=64, overview_cells=32)
+    policy = SenseExpoFrontierPolicy()
+    checked = 0
+    try:
+        obs, info = env.reset(seed=1)
+        policy.reset(1)
+        for step in range(160):
+            obs, _, terminated, truncated, info = env.step(policy.act(obs, info))
+            if terminated or truncated:
+                break
+            if step % 20 != 19:
+                continue
+            view = info["planner_view"]
+            allowed = policy._allowed_mask(view)
+            clusters = policy._clusters_with_gains(view, policy.frontier_points(view.observed, view.predicted), 3, allowed,
+                                                   view.observed == FREE)
+            current = policy.goal.cell_rc if policy.goal is not None else None
+            k, utility, extra_cost = policy._best_cluster(view, clusters, current)
+            costed, full_extra_cost = policy._costed(view, clusters, current)
+            if not np.isfinite(costed.utilities).any():
+                assert k is None
+                continue
+            assert k == int(np.argmax(costed.utilities)) and utility == costed.utilities[k]
+            assert extra_cost == full_extra_cost
+            checked += 1
+    finally:
+        env.close()
+    assert checked >= 5

@@ -69,7 +69,8 @@ def open_frontier_exists(observed: np.ndarray, allowed: np.ndarray, min_region_c
     regions = frontier_regions(observed, min_region_cells)
     if regions.count == 0:
         return False
-    if np.any(allowed & (regions.labels >= 0)):  # a member the robot may stand on
+    members = regions.cells_rc
+    if np.any(allowed[members[:, 0], members[:, 1]]):  # a member the robot may stand on
         return True
     h, w = allowed.shape
     cells = np.floor(regions.centroids_rc + 0.5).astype(np.int64)  # else a centroid on allowed observed FREE space

@@ -12,6 +12,7 @@ within the navigator's start-escape radius.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -39,6 +40,13 @@ def boundary_mask(inside: np.ndarray, outside: np.ndarray) -> np.ndarray:
     return inside & near_outside
 
 
+def mask_cells_rc(mask: np.ndarray) -> np.ndarray:
+    """(n, 2) int64 (row, col) of the True cells of a 2-D mask, row-major: ``np.argwhere(mask)``, several times faster
+    (``np.argwhere`` of a 2-D mask took 1.8 ms on a 586K-cell map, ``np.flatnonzero`` and a division 0.2 ms)."""
+    mask = np.asarray(mask, dtype=bool)
+    return np.stack(np.divmod(np.flatnonzero(mask), mask.shape[1]), axis=1)
+
+
 def frontier_mask(observed: np.ndarray) -> np.ndarray:
     """(H, W) bool mask of the frontier cells: observed FREE cells with a 4-neighbour UNKNOWN."""
     observed = _check_codes(observed)
@@ -50,12 +58,16 @@ class FrontierRegions:
     """Connected frontier regions (8-connected) of at least ``min_size_cells`` cells.
 
     Attributes:
-        labels: (H, W) int32 region index per cell, -1 off every kept region.
+        shape: (H, W) of the map.
+        cells_rc: (n, 2) int64 (row, col) of every kept region's cells, region by region (row-major within one).
+        bounds: (K + 1,) int64: region ``k``'s cells are ``cells_rc[bounds[k]:bounds[k + 1]]``.
         sizes_cells: (K,) int64 number of cells per region.
         centroids_rc: (K, 2) float64 mean (row, col) index of each region's cells.
     """
 
-    labels: np.ndarray
+    shape: tuple[int, int]
+    cells_rc: np.ndarray
+    bounds: np.ndarray
     sizes_cells: np.ndarray
     centroids_rc: np.ndarray
 
@@ -63,17 +75,20 @@ class FrontierRegions:
     def count(self) -> int:
         return int(self.sizes_cells.shape[0])
 
+    @functools.cached_property
+    def labels(self) -> np.ndarray:
+        """(H, W) int32 region index per cell, -1 off every kept region (built on first use)."""
+        labels = np.full(self.shape, -1, dtype=np.int32)
+        labels[self.cells_rc[:, 0], self.cells_rc[:, 1]] = np.repeat(np.arange(self.count, dtype=np.int32), self.sizes_cells)
+        return labels
+
     def members_rc(self, region: int) -> np.ndarray:
         """(n, 2) int64 (row, col) of the cells of one region."""
-        return np.argwhere(self.labels == region)
+        return self.cells_rc[self.bounds[region] : self.bounds[region + 1]]
 
     def all_members_rc(self) -> list[np.ndarray]:
-        """(n_k, 2) int64 (row, col) cells of every region, in region order (one pass over the map)."""
-        cells = np.argwhere(self.labels >= 0)
-        labels = self.labels[cells[:, 0], cells[:, 1]]
-        order = np.argsort(labels, kind="stable")
-        bounds = np.searchsorted(labels[order], np.arange(self.count + 1))
-        return [cells[order[bounds[k] : bounds[k + 1]]] for k in range(self.count)]
+        """(n_k, 2) int64 (row, col) cells of every region, in region order."""
+        return [self.cells_rc[self.bounds[k] : self.bounds[k + 1]] for k in range(self.count)]
 
 
 def frontier_regions(observed: np.ndarray, min_size_cells: int = 1, merge_radius_cells: int = 0) -> FrontierRegions:
@@ -98,37 +113,36 @@ def regions_of_mask(mask: np.ndarray, min_size_cells: int = 1, merge_radius_cell
     map cover a small part of it).
     """
     mask = np.asarray(mask, dtype=bool)
-    labels = np.full(mask.shape, -1, dtype=np.int32)
     rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
     if rows.size == 0:
-        return FrontierRegions(labels=labels, sizes_cells=np.zeros(0, np.int64), centroids_rc=np.zeros((0, 2)))
+        return FrontierRegions(mask.shape, np.zeros((0, 2), np.int64), np.zeros(1, np.int64), np.zeros(0, np.int64), np.zeros((0, 2)))
     m = merge_radius_cells
     h, w = mask.shape
     r0, r1 = max(int(rows[0]) - m, 0), min(int(rows[-1]) + 1 + m, h)
     c0, c1 = max(int(cols[0]) - m, 0), min(int(cols[-1]) + 1 + m, w)
     crop = mask[r0:r1, c0:c1]
+    image = crop.view(np.uint8)
     if m > 0:
-        disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * m + 1, 2 * m + 1))
-        count, crop_labels = cv2.connectedComponents(cv2.dilate(crop.view(np.uint8), disc), connectivity=8)
-        cells = np.argwhere(crop)
-        cell_labels = crop_labels[cells[:, 0], cells[:, 1]]
-        sizes_all = np.bincount(cell_labels, minlength=count).astype(np.int64)
-        sums_r = np.bincount(cell_labels, cells[:, 0], minlength=count)
-        sums_c = np.bincount(cell_labels, cells[:, 1], minlength=count)
-        crop_labels = np.where(crop, crop_labels, 0)
-        sizes = sizes_all[1:]
-        centroids_crop = np.stack((sums_r[1:], sums_c[1:]), axis=1) / np.maximum(sizes, 1)[:, None]
-    else:
-        count, crop_labels, stats, centroids_xy = cv2.connectedComponentsWithStats(crop.view(np.uint8), connectivity=8)
-        sizes = stats[1:, cv2.CC_STAT_AREA].astype(np.int64)
-        # OpenCV centroids are (x, y) = (col, row) of pixel indices: exactly the mean index.
-        centroids_crop = centroids_xy[1:][:, ::-1].astype(np.float64)
+        image = cv2.dilate(image, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * m + 1, 2 * m + 1)))
+    # connectedComponents, then sizes and centroids from the mask cells: connectedComponentsWithStats gives the
+    # same labels and centroids (checked bit for bit) but its statistics pass takes 3 ms on a large floor's frontier.
+    count, crop_labels = cv2.connectedComponents(image, connectivity=8)
+    cells = mask_cells_rc(crop)
+    cell_labels = crop_labels[cells[:, 0], cells[:, 1]]
+    sizes = np.bincount(cell_labels, minlength=count).astype(np.int64)[1:]
+    sums_r = np.bincount(cell_labels, cells[:, 0], minlength=count)[1:]
+    sums_c = np.bincount(cell_labels, cells[:, 1], minlength=count)[1:]
+    centroids_crop = np.stack((sums_r, sums_c), axis=1) / np.maximum(sizes, 1)[:, None]
     keep = np.flatnonzero(sizes >= min_size_cells)
-    remap = np.full(count, -1, dtype=np.int32)
-    remap[keep + 1] = np.arange(keep.size, dtype=np.int32)
-    labels[r0:r1, c0:c1] = remap[crop_labels]
+    remap = np.full(count, -1, dtype=np.int64)
+    remap[keep + 1] = np.arange(keep.size)
+    region_of_cell = remap[cell_labels]
+    kept = region_of_cell >= 0
+    order = np.argsort(region_of_cell[kept], kind="stable")  # region by region, row-major within each
+    cells_rc = cells[kept][order] + np.array([r0, c0], dtype=np.int64)
+    bounds = np.concatenate(([0], np.cumsum(sizes[keep]))).astype(np.int64)
     centroids_rc = centroids_crop[keep] + np.array([r0, c0], dtype=np.float64)
-    return FrontierRegions(labels=labels, sizes_cells=sizes[keep], centroids_rc=np.ascontiguousarray(centroids_rc))
+    return FrontierRegions(mask.shape, cells_rc, bounds, sizes[keep], np.ascontiguousarray(centroids_rc))
 
 
 class FrontierTracker:

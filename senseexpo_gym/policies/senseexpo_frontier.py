@@ -64,6 +64,7 @@ of the other parameters moved the paired T80 / T90 ratios by more than their noi
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -72,14 +73,14 @@ import numba
 import numpy as np
 
 from senseexpo_gym.core.belief import PRED_FREE_BELOW, PRED_OBSTACLE_ABOVE
-from senseexpo_gym.core.frontiers import boundary_mask, frontier_mask
+from senseexpo_gym.core.frontiers import boundary_mask, frontier_mask, mask_cells_rc
 from senseexpo_gym.core.grid import FREE, UNKNOWN
 from senseexpo_gym.core.planner_view import PlannerView
 from senseexpo_gym.core.completion import snap_goal_cell
 from senseexpo_gym.policies.base import (
     OPEN_REGION, ExplorationPolicy, FrontierGoal, PolicyConfig, discs_mask, is_real, nearest_open_frontier_goal)
 from senseexpo_gym.policies.grid_dbscan import dbscan_cells
-from senseexpo_gym.policies.path_costs import path_costs_to_m
+from senseexpo_gym.policies.path_costs import best_gain_per_cost, path_costs_to_m
 
 FREE_REGIONS = ("observed", "predicted")
 VARIANTS = ("prediction_gain", "algorithm1")
@@ -244,28 +245,59 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
         Returns the clusters and the path cost (metres) to ``extra_target_rc`` (inf when not given or unreachable),
         so re-selection can cost the current goal in the same Dijkstra.
         """
+        return self._costed(view, self._clusters_with_gains(view, points, min_samples, allowed, standable), extra_target_rc)
+
+    def _clusters_with_gains(self, view: PlannerView, points: np.ndarray, min_samples: int, allowed: np.ndarray,
+                             standable: np.ndarray) -> FrontierClusters:
+        """The DBSCAN clusters of ``points`` with their goal cells and gains, not costed yet (costs inf, utilities -inf)."""
         found = self._dbscan_clusters(points, view.resolution_m, min_samples)
         if found is None:
-            return _no_clusters(), np.inf
+            return _no_clusters()
         members, centroids_rc, counts = found
-        res = view.resolution_m
         goal_cells = np.full((len(members), 2), -1, dtype=np.int64)
         for k, cluster_members in enumerate(members):
             cell = snap_goal_cell(centroids_rc[k], cluster_members, allowed, standable)
             if cell is not None:
                 goal_cells[k] = cell
-        gains = self.gains_m2(view, members)
-        has_goal = goal_cells[:, 0] >= 0
-        targets = goal_cells[has_goal]
+        not_costed = np.full(len(members), np.inf)
+        return FrontierClusters(members, centroids_rc, counts * view.resolution_m**2, not_costed, -not_costed,
+                                self.gains_m2(view, members), goal_cells)
+
+    def _best_cluster(self, view: PlannerView, clusters: FrontierClusters,
+                      extra_target_rc: tuple[int, int] | None) -> tuple[int | None, float, float]:
+        """(index of the highest-utility cluster with a goal (None: none reachable), its utility, path cost to ``extra_target_rc``).
+
+        The ratio utility stops its Dijkstra once no farther cluster can beat the best
+        (:func:`~senseexpo_gym.policies.path_costs.best_gain_per_cost`, ties to the nearer goal, as the
+        utility's tiny cost term breaks them); the difference utility costs every cluster.
+        """
+        has_goal = np.flatnonzero(clusters.goal_cells[:, 0] >= 0)
+        if self.config.utility != "ratio" or len(has_goal) == 0:
+            costed, extra_cost = self._costed(view, clusters, extra_target_rc)
+            k = int(np.argmax(costed.utilities)) if len(costed.utilities) else 0
+            if len(costed.utilities) == 0 or not np.isfinite(costed.utilities[k]):
+                return None, -np.inf, extra_cost
+            return k, float(costed.utilities[k]), extra_cost
+        choice = best_gain_per_cost(view.cost_weights, view.robot_cell, view.resolution_m, clusters.goal_cells[has_goal],
+                                    clusters.gains_m2[has_goal], self.config.min_cost_m, also_cost_rc=extra_target_rc)
+        if choice is None:
+            _, extra_cost = self._costed(view, clusters, extra_target_rc)
+            return None, -np.inf, extra_cost
+        k = int(has_goal[choice.index])
+        return k, float(self.utility(clusters.gains_m2[k : k + 1], np.array([choice.cost_m]))[0]), choice.also_cost_m
+
+    def _costed(self, view: PlannerView, clusters: FrontierClusters,
+                extra_target_rc: tuple[int, int] | None) -> tuple[FrontierClusters, float]:
+        """``clusters`` with every goal's path cost and utility, and the path cost to ``extra_target_rc`` (inf when not given)."""
+        has_goal = clusters.goal_cells[:, 0] >= 0
+        targets = clusters.goal_cells[has_goal]
         if extra_target_rc is not None:
             targets = np.vstack([targets, np.asarray(extra_target_rc, dtype=np.int64)[None]])
-        costs_all = path_costs_to_m(view.cost_weights, view.robot_cell, res, targets) if len(targets) else np.zeros(0)
-        costs = np.full(len(members), np.inf)
+        costs_all = path_costs_to_m(view.cost_weights, view.robot_cell, view.resolution_m, targets) if len(targets) else np.zeros(0)
+        costs = np.full(len(clusters.members_rc), np.inf)
         costs[has_goal] = costs_all[: int(has_goal.sum())]
         extra_cost = float(costs_all[-1]) if extra_target_rc is not None and len(costs_all) else np.inf
-        utilities = self.utility(gains, costs)
-        sizes_m2 = counts * res * res
-        return FrontierClusters(members, centroids_rc, sizes_m2, costs, utilities, gains, goal_cells), extra_cost
+        return dataclasses.replace(clusters, costs_m=costs, utilities=self.utility(clusters.gains_m2, costs)), extra_cost
 
     def utility(self, gains_m2: np.ndarray, costs_m: np.ndarray) -> np.ndarray:
         """prediction_gain's utility of gains (m²) at path costs (m); -inf where the cost is infinite."""
@@ -281,16 +313,19 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
     def gains_m2(self, view: PlannerView, members: list[np.ndarray]) -> np.ndarray:
         """Predicted free area (m²) behind each cluster: the geodesic flood of the module docstring, step 3."""
         cfg = self.config
-        observed, predicted = view.observed, view.predicted
-        open_unknown = _open_unknown(observed, predicted, cfg.obstacle_above)
-        free_weight = 1.0 - predicted.astype(np.float32)
-        if view.was_predicted is not None:
-            free_weight = np.where(view.was_predicted, free_weight, np.float32(cfg.unpredicted_free_weight)).astype(np.float32)
+        observed = np.ascontiguousarray(view.observed)
+        predicted = np.ascontiguousarray(view.predicted, dtype=np.float32)
+        was_predicted = view.was_predicted
+        if was_predicted is None:  # every cell counts 1 - p
+            was_predicted = np.ones((1, 1), dtype=bool)
         w = observed.shape[1]
         seeds = np.concatenate([m[:, 0] * w + m[:, 1] for m in members]).astype(np.int64)
         labels = np.concatenate([np.full(len(m), k, np.int32) for k, m in enumerate(members)])
         radius_cells = int(round(cfg.gain_radius_m / view.resolution_m))
-        gains = _flood_gains(np.ascontiguousarray(open_unknown), np.ascontiguousarray(free_weight), seeds, labels,
+        # The flood reads "open" (unobserved, p <= obstacle_above) and the weight (1 - p, or the never-predicted
+        # weight) of the cells it reaches only, instead of two whole-map arrays.
+        gains = _flood_gains(observed, predicted, np.ascontiguousarray(was_predicted, dtype=bool), view.was_predicted is not None,
+                             np.float32(cfg.obstacle_above), np.float32(cfg.unpredicted_free_weight), seeds, labels,
                              len(members), radius_cells)
         return gains * view.resolution_m**2
 
@@ -323,28 +358,28 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
             if points is None:  # fallback: the classic observed frontier (see module doc)
                 points = frontier_mask(view.observed)
             extra = current.cell_rc if current is not None and current.source == source else None
-            clusters, extra_cost = self.score_by_gain(view, points, min_samples, allowed, standable, extra)
+            clusters = self._clusters_with_gains(view, points, min_samples, allowed, standable)
             if source == "predicted" and self.closing_out(clusters):
                 if current is not None:  # re-selection while closing out: keep the goal
                     return None, current_utility
                 return nearest_open_frontier_goal(view, allowed, view.min_frontier_region_cells, source=OPEN_REGION), current_utility
+            k, utility, extra_cost = self._best_cluster(view, clusters, extra)
             if extra is not None and np.isfinite(extra_cost):
                 current_utility = self._current_utility(view, clusters, current, extra_cost)
-            order = np.argsort(-clusters.utilities, kind="stable")
-            for k in order:
-                if not np.isfinite(clusters.utilities[k]):
-                    break
+            if k is not None:
                 cell = tuple(int(v) for v in clusters.goal_cells[k])
-                return FrontierGoal(cell_rc=cell, members_rc=clusters.members_rc[k], score=float(clusters.utilities[k]),
-                                    source=source), current_utility
+                return FrontierGoal(cell_rc=cell, members_rc=clusters.members_rc[k], score=utility, source=source), current_utility
         return None, current_utility
 
     def closing_out(self, clusters: FrontierClusters) -> bool:
-        """True when reachable predicted-frontier clusters exist but none is predicted to open ``closeout_gain_m2``."""
+        """True when predicted-frontier clusters with a goal exist but none is predicted to open ``closeout_gain_m2``.
+
+        A goal cell is allowed, so reachable: costing the clusters is not needed to tell.
+        """
         threshold = self.config.closeout_gain_m2
-        if threshold <= 0 or clusters.gains_m2 is None:
+        if threshold <= 0 or clusters.gains_m2 is None or clusters.goal_cells is None:
             return False
-        reachable = np.isfinite(clusters.costs_m)
+        reachable = clusters.goal_cells[:, 0] >= 0
         return bool(reachable.any()) and float(clusters.gains_m2[reachable].max()) < threshold
 
     def _current_utility(self, view: PlannerView, clusters: FrontierClusters, current: FrontierGoal, cost_m: float) -> float:
@@ -392,7 +427,7 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
     # ------------------------------------------------------------------ helpers
     def _dbscan_clusters(self, points: np.ndarray, resolution_m: float, min_samples: int):
         """(members, centroids_rc, counts) of the DBSCAN clusters of a point mask (noise dropped), or None."""
-        cells = np.argwhere(points)
+        cells = mask_cells_rc(points)
         if cells.shape[0] == 0:
             return None
         labels = dbscan_cells(cells, self.config.dbscan_eps_m / resolution_m, min_samples)
@@ -420,10 +455,12 @@ def _open_unknown(observed: np.ndarray, predicted: np.ndarray, obstacle_above: f
 
 
 @numba.njit(cache=True, nogil=True)
-def _flood_gains(open_mask, free_weight, seeds, labels, n_labels, radius_cells):  # pragma: no cover - compiled
-    """Multi-source 4-connected BFS from the seed cells through ``open_mask`` up to ``radius_cells`` steps;
-    each open cell goes to the first label that reaches it and adds its ``free_weight`` to that label's gain."""
-    h, w = open_mask.shape
+def _flood_gains(observed, predicted, was_predicted, use_was_predicted, obstacle_above, unpredicted_free_weight,
+                 seeds, labels, n_labels, radius_cells):  # pragma: no cover - compiled
+    """Multi-source 4-connected BFS from the seed cells through the open cells (:func:`_open_unknown`) up to
+    ``radius_cells`` steps; each open cell goes to the first label that reaches it and adds its free weight
+    (float32 ``1 - p``, or ``unpredicted_free_weight`` where ``use_was_predicted`` and never predicted) to that label's gain."""
+    h, w = observed.shape
     owner = np.full(h * w, -1, np.int32)
     dist = np.zeros(h * w, np.int32)
     queue = np.empty(h * w + seeds.shape[0], np.int64)
@@ -435,8 +472,10 @@ def _flood_gains(open_mask, free_weight, seeds, labels, n_labels, radius_cells):
             owner[s] = labels[i]
             queue[tail] = s
             tail += 1
-    flat_open = open_mask.ravel()
-    flat_weight = free_weight.ravel()
+    flat_observed = observed.ravel()
+    flat_predicted = predicted.ravel()
+    flat_was_predicted = was_predicted.ravel()
+    one = np.float32(1.0)
     while head < tail:
         cell = queue[head]
         head += 1
@@ -461,11 +500,14 @@ def _flood_gains(open_mask, free_weight, seeds, labels, n_labels, radius_cells):
                 if c == w - 1:
                     continue
                 n = cell + 1
-            if owner[n] >= 0 or not flat_open[n]:
+            if owner[n] >= 0 or flat_observed[n] != UNKNOWN or not flat_predicted[n] <= obstacle_above:
                 continue
             owner[n] = owner[cell]
             dist[n] = d + 1
-            gains[owner[cell]] += flat_weight[n]
+            weight = one - flat_predicted[n]
+            if use_was_predicted and not flat_was_predicted[n]:
+                weight = unpredicted_free_weight
+            gains[owner[cell]] += weight
             queue[tail] = n
             tail += 1
     return gains
