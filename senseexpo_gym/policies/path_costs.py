@@ -215,6 +215,41 @@ def _prepare(cost_weights: np.ndarray, robot_rc: tuple[int, int], resolution_m: 
     return weights, start_cell(weights, robot_rc), target_of_cell, present
 
 
+#: The 8 moves (row, column offsets) and half their lengths: a move costs ``_HALF_STEP[k] * (w[a] + w[b])``.
+_DR = (-1, -1, -1, 0, 0, 1, 1, 1)
+_DC = (-1, 0, 1, -1, 1, -1, 0, 1)
+_HALF_STEP = tuple(math.sqrt(2.0) * 0.5 if dr != 0 and dc != 0 else 0.5 for dr, dc in zip(_DR, _DC))
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _move(weights, r, c, k, h, w, weight_here):  # pragma: no cover - compiled
+    """(flat neighbour, cost) of move ``k`` from cell (r, c) of weight ``weight_here``; (-1, inf) off the map or impassable."""
+    rr = r + _DR[k]
+    cc = c + _DC[k]
+    if rr < 0 or rr >= h or cc < 0 or cc >= w:
+        return -1, np.inf
+    nb = rr * w + cc
+    weight_there = weights[nb]
+    if not np.isfinite(weight_there):
+        return -1, np.inf
+    return nb, _HALF_STEP[k] * (weight_here + weight_there)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _score_target(target, cost, gains, min_cost, best, done, by_gain, bound_at):  # pragma: no cover - compiled
+    """Gain-per-cost mode, a target settled at ``cost``: it replaces ``best`` when it scores strictly more, and the
+    bound moves to the largest gain not settled yet; returns (the bound's index in ``by_gain``, that gain)."""
+    score = gains[target] / max(cost, min_cost)
+    if best[0] < 0 or score > best[2]:
+        best[0] = target
+        best[1] = cost
+        best[2] = score
+    done[target] = True
+    while bound_at < by_gain.shape[0] and done[by_gain[bound_at]]:
+        bound_at += 1
+    return bound_at, (gains[by_gain[bound_at]] if bound_at < by_gain.shape[0] else 0.0)
+
+
 @numba.njit(cache=True, nogil=True)
 def _dijkstra(weights, h, w, start, target_of_cell, gains, by_gain, mode, stop_after, min_cost, also_cell, dist, best):  # pragma: no cover - compiled
     """Grid Dijkstra with a binary heap of (cost, cell); writes settled costs (in cells) into ``dist``.
@@ -232,9 +267,6 @@ def _dijkstra(weights, h, w, start, target_of_cell, gains, by_gain, mode, stop_a
     done = np.zeros(gains.shape[0], dtype=np.bool_)
     bound_at = 0  # by_gain[bound_at] is the unsettled target of the largest gain
     gain_max = gains[by_gain[0]] if by_gain.shape[0] > 0 else 0.0
-    dr = (-1, -1, -1, 0, 0, 1, 1, 1)
-    dc = (-1, 0, 1, -1, 1, -1, 0, 1)
-    diag = np.sqrt(2.0)
     while len(heap) > 0:
         cost, cell = heapq.heappop(heap)
         if settled[cell]:
@@ -250,29 +282,15 @@ def _dijkstra(weights, h, w, start, target_of_cell, gains, by_gain, mode, stop_a
                 if remaining == 0:
                     break
             elif mode == 1:
-                score = gains[target] / max(cost, min_cost)
-                if best[0] < 0 or score > best[2]:
-                    best[0] = target
-                    best[1] = cost
-                    best[2] = score
-                done[target] = True
-                while bound_at < by_gain.shape[0] and done[by_gain[bound_at]]:
-                    bound_at += 1
-                gain_max = gains[by_gain[bound_at]] if bound_at < by_gain.shape[0] else 0.0
+                bound_at, gain_max = _score_target(target, cost, gains, min_cost, best, done, by_gain, bound_at)
         r = cell // w
         c = cell - r * w
         wa = weights[cell]
         for k in range(8):
-            rr = r + dr[k]
-            cc = c + dc[k]
-            if rr < 0 or rr >= h or cc < 0 or cc >= w:
+            nb, move_cost = _move(weights, r, c, k, h, w, wa)
+            if nb < 0 or settled[nb]:
                 continue
-            nb = rr * w + cc
-            wb = weights[nb]
-            if settled[nb] or not np.isfinite(wb):
-                continue
-            step = diag if (dr[k] != 0 and dc[k] != 0) else 1.0
-            new_cost = cost + step * 0.5 * (wa + wb)
+            new_cost = cost + move_cost
             if new_cost < tentative[nb]:
                 tentative[nb] = new_cost
                 heapq.heappush(heap, (new_cost, nb))
@@ -310,10 +328,6 @@ def _dial(weights, h, w, start, target_of_cell, gains, by_gain, mode, stop_after
     done = np.zeros(gains.shape[0], dtype=np.bool_)
     bound_at = 0
     gain_max = gains[by_gain[0]] if by_gain.shape[0] > 0 else 0.0
-    dr = (-1, -1, -1, 0, 0, 1, 1, 1)
-    dc = (-1, 0, 1, -1, 1, -1, 0, 1)
-    diag = np.sqrt(2.0)
-    half_step = (diag * 0.5, 0.5, diag * 0.5, 0.5, 0.5, diag * 0.5, 0.5, diag * 0.5)  # _dijkstra's step * 0.5
     bucket = 0  # absolute index of the lowest bucket
     while queued > 0:
         while first_in_bucket[bucket & slot_mask] < 0:
@@ -357,17 +371,8 @@ def _dial(weights, h, w, start, target_of_cell, gains, by_gain, mode, stop_after
                         stop_cost = cost
                         stop_cell = t
                         break
-                elif mode == 1:  # a target that cannot beat the best does not replace it (strictly greater)
-                    target = target_of_cell[t]
-                    score = gains[target] / max(cost, min_cost)
-                    if best[0] < 0 or score > best[2]:
-                        best[0] = target
-                        best[1] = cost
-                        best[2] = score
-                    done[target] = True
-            while bound_at < by_gain.shape[0] and done[by_gain[bound_at]]:
-                bound_at += 1
-            gain_max = gains[by_gain[bound_at]] if bound_at < by_gain.shape[0] else 0.0
+                elif mode == 1:
+                    bound_at, gain_max = _score_target(target_of_cell[t], cost, gains, min_cost, best, done, by_gain, bound_at)
         for i in range(size):
             cell = batch[i]
             cost = key[cell]
@@ -383,18 +388,13 @@ def _dial(weights, h, w, start, target_of_cell, gains, by_gain, mode, stop_after
             c = cell - r * w
             wa = weights[cell]
             for k in range(8):
-                rr = r + dr[k]
-                cc = c + dc[k]
-                if rr < 0 or rr >= h or cc < 0 or cc >= w:
+                nb, move_cost = _move(weights, r, c, k, h, w, wa)
+                if nb < 0:
                     continue
-                nb = rr * w + cc
                 nb_state = state[nb]
                 if nb_state == 2:
                     continue
-                wb = weights[nb]
-                if not np.isfinite(wb):
-                    continue
-                new_cost = cost + half_step[k] * (wa + wb)
+                new_cost = cost + move_cost
                 if nb_state == 1:
                     if new_cost >= key[nb]:
                         continue
