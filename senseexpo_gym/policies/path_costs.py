@@ -125,7 +125,8 @@ def best_gain_per_cost(
     if also_cost_rc is not None and 0 <= int(also_cost_rc[0]) < h and 0 <= int(also_cost_rc[1]) < w:
         also = int(also_cost_rc[0]) * w + int(also_cost_rc[1])
     dist = np.empty(weights.shape)  # the search writes the cells it settles; only ``also`` is read
-    dist.flat[max(also, 0)] = np.inf
+    if also >= 0:
+        dist.flat[also] = np.inf  # stays inf when the search never settles it
     best = _search(weights, start, target_of_cell, gains, by_gain, _MODE_GAIN_PER_COST, -1, min_cost_m / resolution_m, dist, also)
     if best[0] < 0:
         return None

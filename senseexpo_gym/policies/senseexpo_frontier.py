@@ -16,7 +16,9 @@
    reachable member nearest its centroid.
 5. *Utility* ``U = gain / max(cost, min_cost_m)`` (``utility="ratio"``, the default: predicted
    free square metres per metre of travel) or ``U = gain - w * cost`` (``utility="difference"``,
-   the paper's form); the goal is the argmax.
+   the paper's form); the goal is the argmax. With the ratio the path search stops once no farther
+   cluster can beat the best one (:func:`~senseexpo_gym.policies.path_costs.best_gain_per_cost`),
+   so a far cluster does not make it settle the whole floor.
    *Close-out*: when no reachable cluster is predicted to open ``closeout_gain_m2`` or more, the
    prediction has nothing worth a detour left to show. What remains are remnants every explorer
    must visit before the env calls exploration complete, among them the frontiers ``F`` leaves
