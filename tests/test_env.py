@@ -347,3 +347,21 @@ def test_overview_probability_bytes_are_the_observation_windows_bytes() -> None:
     overview = BlockOverview((40, 40), 40)
     overview.update(np.ones((40, 40), np.uint8), probabilities)
     np.testing.assert_array_equal(overview.image((0, 0))[1], cv2.convertScaleAbs(probabilities, alpha=255.0))
+
+
+@pytest.mark.parametrize("centre_rc", [(20, 20), (0, 0), (39, 5), (-30, 10), (90, 90)])
+def test_predicted_window_bytes_are_cv2_convert_scale_abs_of_the_float_window(centre_rc) -> None:
+    """The observation's predicted window in one pass equals cv2.convertScaleAbs(predicted_window, alpha=255):
+    ties (k + 1/2) / 255 and their float32 neighbours included, off-map cells the prior's byte (128)."""
+    from senseexpo_gym.core.belief import BeliefMap
+
+    ties = (np.arange(256) + 0.5) / 255
+    values = np.concatenate([ties, np.nextafter(ties.astype(np.float32), np.float32(0)), np.nextafter(ties.astype(np.float32), np.float32(1)),
+                             np.random.default_rng(0).random(40 * 40)])[: 40 * 40]
+    belief = BeliefMap((40, 40), 0.1)
+    belief.fuse_prediction((20, 20), np.clip(values, 0, 1).astype(np.float32).reshape(40, 40))
+    for side in (32, 33, 64):
+        expected = cv2.convertScaleAbs(belief.predicted_window(centre_rc, side), alpha=255.0)
+        np.testing.assert_array_equal(belief.predicted_window_bytes(centre_rc, np.empty((side, side), np.uint8)), expected)
+    with pytest.raises(ConfigError):
+        belief.predicted_window_bytes((20, 20), np.empty((8, 9), np.uint8))

@@ -41,6 +41,9 @@ from senseexpo_gym.errors import ConfigError, PredictorError
 
 #: Prior occupancy probability of a cell nothing is known about.
 PRIOR_PROBABILITY = 0.5
+#: A probability's image byte is ``round(255 p)`` computed in float32 and rounded half to even, as
+#: ``cv2.convertScaleAbs(p, alpha=255)`` gives it: the observation's predicted window and the overview use it.
+PROBABILITY_BYTE_SCALE = np.float32(255.0)
 #: The paper's thresholds on a predicted occupancy probability p, used everywhere (belief counters, metrics,
 #: planners): p < PRED_FREE_BELOW is predicted free, p > PRED_OBSTACLE_ABOVE predicted obstacle, between them uncertain.
 PRED_FREE_BELOW = 0.10
@@ -301,6 +304,17 @@ class BeliefMap:
             out[in_window.slices] = self._predicted[on_map.slices]
         return out
 
+    def predicted_window_bytes(self, centre_rc: tuple[int, int], out: np.ndarray) -> np.ndarray:
+        """:meth:`predicted_window` as image bytes (``PROBABILITY_BYTE_SCALE``) in one pass, into the uint8 (S, S) ``out``."""
+        if not (isinstance(out, np.ndarray) and out.dtype == np.uint8 and out.ndim == 2 and out.shape[0] == out.shape[1] >= 1):
+            raise ConfigError(f"predicted window buffer must be a uint8 (S, S) array, got "
+                              f"{getattr(out, 'dtype', type(out).__name__)} {getattr(out, 'shape', '')}")
+        r, c = _as_cell(centre_rc)
+        s = out.shape[0]
+        prior_byte = round(float(PROBABILITY_BYTE_SCALE * np.float32(PRIOR_PROBABILITY)))
+        _probability_bytes_window(self._predicted, r - s // 2, c - s // 2, out, np.uint8(prior_byte))
+        return out
+
     def fuse_prediction(self, centre_rc: tuple[int, int], probabilities: np.ndarray) -> CellWindow:
         """Write a local (S, S) float32 occupancy prediction centred on ``centre_rc`` into ``predicted``
         with :func:`fuse_newest_prediction` and announce it; returns the on-map window written (observed cells unchanged)."""
@@ -410,3 +424,24 @@ def _encode_window(observed, top, left, out, on):
         out[0, i, c_off1:] = zero
         out[1, i, c_off1:] = on
         out[2, i, c_off1:] = zero
+
+
+@numba.njit(cache=True, nogil=True)
+def _probability_bytes_window(predicted, top, left, out, prior_byte):  # pragma: no cover - compiled
+    """One pass of :meth:`BeliefMap.predicted_window_bytes`: the (S, S) window at (top, left) of the float32
+    ``predicted`` as bytes ``rint(PROBABILITY_BYTE_SCALE * p)`` (float32, half to even), off-map cells ``prior_byte``."""
+    h, w = predicted.shape
+    s = out.shape[0]
+    c0 = min(max(-left, 0), s)  # window columns [c0, c1) lie on the map
+    c1 = max(min(w - left, s), c0)
+    for i in range(s):
+        r = top + i
+        if r < 0 or r >= h:
+            out[i, :] = prior_byte
+            continue
+        out[i, :c0] = prior_byte
+        out[i, c1:] = prior_byte
+        row = predicted[r, left + c0:left + c1]
+        dst = out[i, c0:c1]
+        for j in range(row.shape[0]):
+            dst[j] = np.uint8(np.rint(PROBABILITY_BYTE_SCALE * row[j]))

@@ -23,7 +23,6 @@ from __future__ import annotations
 import math
 from typing import Any, Callable, NamedTuple
 
-import cv2
 import numpy as np
 from gymnasium import spaces
 
@@ -68,7 +67,6 @@ class BeliefWindows(ObservationType):
 
     def __init__(self, window_cells: int, overview_cells: int, **options: Any) -> None:
         super().__init__(window_cells, overview_cells, **options)
-        self._predicted_buffer = np.zeros((window_cells, window_cells), np.float32)
 
     def space(self) -> spaces.Dict:
         s, g = self.window_cells, self.overview_cells
@@ -86,8 +84,7 @@ class BeliefWindows(ObservationType):
         centre = frame.cell_of(pose.x_m, pose.y_m)
         out = {"observed": encode_window_into(source.belief.observed, centre, np.empty((3, s, s), np.uint8))}
         if self.with_prediction:
-            predicted = source.belief.predicted_window(centre, s, out=self._predicted_buffer)
-            out["predicted"] = cv2.convertScaleAbs(predicted, alpha=255.0)[None]
+            out["predicted"] = source.belief.predicted_window_bytes(centre, np.empty((s, s), np.uint8))[None]
         out["overview"] = source.overview.image(frame.world_to_cell(pose.x_m, pose.y_m))
         x_norm, y_norm = frame.normalised_from_world(pose.x_m, pose.y_m)
         out["pose"] = np.clip(np.array([x_norm, y_norm, math.cos(pose.heading_rad), math.sin(pose.heading_rad)], np.float32), -1, 1)

@@ -14,11 +14,10 @@ import cv2
 import numba
 import numpy as np
 
-from senseexpo_gym.core.belief import BeliefChange
+from senseexpo_gym.core.belief import PROBABILITY_BYTE_SCALE, BeliefChange
 
 OBSERVED_GREY = np.array([255, 128, 0], np.uint8)  # by code FREE / UNKNOWN / OCCUPIED
 UNKNOWN_GREY = 128
-_BYTE_SCALE = np.float32(255.0)  # p -> round(255 p) in float32, as cv2.convertScaleAbs(p, alpha=255)
 
 
 class BlockOverview:
@@ -99,7 +98,7 @@ def _redraw_block_range(observed, predicted, image, block, pr0, pr1, pc0, pc1, w
                 for j in range(px * block, min((px + 1) * block, n)):
                     if with_grey:
                         grey += OBSERVED_GREY[codes[j]]
-                    pred += round(_BYTE_SCALE * probabilities[j])
+                    pred += round(PROBABILITY_BYTE_SCALE * probabilities[j])
                 grey_sums[px] += grey
                 pred_sums[px] += pred
         for px in range(num_px):
