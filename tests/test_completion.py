@@ -149,3 +149,31 @@ def test_the_fast_check_agrees_with_the_goals_the_policies_fall_back_to():
         allowed = rng.random((30, 30)) < rng.choice([0.0, 0.02, 0.2, 0.9])
         for min_cells in (1, 3, 8):
             assert open_frontier_exists(observed, allowed, min_cells) == bool(open_frontier_goals(observed, allowed, min_cells)), (trial, min_cells)
+
+
+def test_snap_goal_cells_equals_the_rule_group_by_group():
+    """The vectorised snap of K groups is, group by group, the rule written out: the centroid's cell when allowed and
+    standable, else the allowed member nearest the centroid (the first one on a tie; exact .5 centroids included)."""
+    from senseexpo_gym.core.completion import snap_goal_cells
+
+    def rule(centroid, members, allowed, standable):
+        r, c = int(np.floor(centroid[0] + 0.5)), int(np.floor(centroid[1] + 0.5))
+        if 0 <= r < allowed.shape[0] and 0 <= c < allowed.shape[1] and allowed[r, c] and standable[r, c]:
+            return (r, c)
+        best, best_d2 = (-1, -1), np.inf
+        for mr, mc in members:
+            d2 = (mr - centroid[0]) ** 2 + (mc - centroid[1]) ** 2
+            if allowed[mr, mc] and d2 < best_d2:
+                best, best_d2 = (int(mr), int(mc)), d2
+        return best
+
+    rng = np.random.default_rng(4)
+    for trial in range(300):
+        h, w = rng.integers(3, 25, size=2)
+        allowed, standable = rng.random((h, w)) < rng.uniform(0.1, 0.9), rng.random((h, w)) < 0.7
+        groups = [np.stack([rng.integers(0, h, m), rng.integers(0, w, m)], axis=1).astype(np.int64) for m in rng.integers(0, 10, 6)]
+        centroids = np.array([g.mean(axis=0) if len(g) else rng.uniform(-2, 27, size=2) for g in groups])
+        centroids = np.round(centroids * 2) / 2 if trial % 2 else centroids
+        bounds = np.concatenate(([0], np.cumsum([len(g) for g in groups])))
+        got = snap_goal_cells(centroids, np.concatenate(groups), bounds, allowed, standable)
+        assert [tuple(cell) for cell in got] == [rule(c, g, allowed, standable) for c, g in zip(centroids, groups)], trial

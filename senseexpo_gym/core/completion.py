@@ -30,17 +30,37 @@ MIN_FRONTIER_REGION_CELLS = 3
 
 def snap_goal_cell(centroid_rc: np.ndarray, members_rc: np.ndarray, allowed: np.ndarray, standable: np.ndarray) -> tuple[int, int] | None:
     """The centroid's cell when allowed and standable, else the allowed member nearest the centroid (None if no member is allowed)."""
+    members = np.asarray(members_rc, dtype=np.int64).reshape(-1, 2)
+    cell = snap_goal_cells(np.asarray(centroid_rc, dtype=np.float64).reshape(1, 2), members, np.array([0, len(members)]), allowed, standable)[0]
+    return None if cell[0] < 0 else (int(cell[0]), int(cell[1]))
+
+
+def snap_goal_cells(centroids_rc: np.ndarray, members_rc: np.ndarray, bounds: np.ndarray, allowed: np.ndarray,
+                    standable: np.ndarray) -> np.ndarray:
+    """:func:`snap_goal_cell` of K groups at once: (K, 2) int64 goal cells, (-1, -1) where no member is allowed.
+
+    Group ``k`` has centroid ``centroids_rc[k]`` and members ``members_rc[bounds[k]:bounds[k + 1]]``; among equally
+    near members the first in member order wins.
+    """
+    centroids = np.asarray(centroids_rc, dtype=np.float64).reshape(-1, 2)
+    members = np.asarray(members_rc, dtype=np.int64).reshape(-1, 2)
+    count = centroids.shape[0]
     h, w = allowed.shape
-    r, c = int(math.floor(centroid_rc[0] + 0.5)), int(math.floor(centroid_rc[1] + 0.5))
-    if 0 <= r < h and 0 <= c < w and allowed[r, c] and standable[r, c]:
-        return r, c
-    ok = allowed[members_rc[:, 0], members_rc[:, 1]]
-    if not ok.any():
-        return None
-    candidates = members_rc[ok]
-    d2 = ((candidates - np.asarray(centroid_rc)[None, :]) ** 2).sum(axis=1)
-    best = candidates[int(np.argmin(d2))]
-    return int(best[0]), int(best[1])
+    out = np.full((count, 2), -1, dtype=np.int64)
+    cells = np.floor(centroids + 0.5).astype(np.int64)
+    inside = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
+    on_centroid = inside.copy()
+    on_centroid[inside] = allowed[cells[inside, 0], cells[inside, 1]] & standable[cells[inside, 0], cells[inside, 1]]
+    out[on_centroid] = cells[on_centroid]
+    group = np.repeat(np.arange(count), np.diff(bounds))
+    candidates = np.flatnonzero(allowed[members[:, 0], members[:, 1]] & ~on_centroid[group])
+    if candidates.size:
+        of = group[candidates]
+        d2 = ((members[candidates] - centroids[of]) ** 2).sum(axis=1)
+        order = np.lexsort((d2, of))  # by group, then distance; stable, so the first member wins a tie
+        first = order[np.concatenate(([True], of[order][1:] != of[order][:-1]))]
+        out[of[first]] = members[candidates[first]]
+    return out
 
 
 def open_frontier_goals(
@@ -55,13 +75,8 @@ def open_frontier_goals(
     regions = frontier_regions(observed, min_region_cells, merge_radius_cells)
     if regions.count == 0:
         return []
-    standable = np.asarray(observed) == FREE
-    out = []
-    for centroid, members in zip(regions.centroids_rc, regions.all_members_rc()):
-        cell = snap_goal_cell(centroid, members, allowed, standable)
-        if cell is not None:
-            out.append((cell, members))
-    return out
+    goals = snap_goal_cells(regions.centroids_rc, regions.cells_rc, regions.bounds, allowed, np.asarray(observed) == FREE)
+    return [((int(goal[0]), int(goal[1])), members) for goal, members in zip(goals, regions.all_members_rc()) if goal[0] >= 0]
 
 
 def open_frontier_exists(observed: np.ndarray, allowed: np.ndarray, min_region_cells: int = MIN_FRONTIER_REGION_CELLS) -> bool:

@@ -78,7 +78,7 @@ from senseexpo_gym.core.belief import PRED_FREE_BELOW, PRED_OBSTACLE_ABOVE
 from senseexpo_gym.core.frontiers import boundary_mask, frontier_mask, mask_cells_rc
 from senseexpo_gym.core.grid import FREE, UNKNOWN
 from senseexpo_gym.core.planner_view import PlannerView
-from senseexpo_gym.core.completion import snap_goal_cell
+from senseexpo_gym.core.completion import snap_goal_cell, snap_goal_cells
 from senseexpo_gym.policies.base import (
     OPEN_REGION, ExplorationPolicy, FrontierGoal, PolicyConfig, discs_mask, is_real, nearest_open_frontier_goal)
 from senseexpo_gym.policies.grid_dbscan import dbscan_cells
@@ -256,11 +256,8 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
         if found is None:
             return _no_clusters()
         members, centroids_rc, counts = found
-        goal_cells = np.full((len(members), 2), -1, dtype=np.int64)
-        for k, cluster_members in enumerate(members):
-            cell = snap_goal_cell(centroids_rc[k], cluster_members, allowed, standable)
-            if cell is not None:
-                goal_cells[k] = cell
+        bounds = np.concatenate(([0], np.cumsum([len(m) for m in members]))).astype(np.int64)
+        goal_cells = snap_goal_cells(centroids_rc, np.concatenate(members), bounds, allowed, standable)
         not_costed = np.full(len(members), np.inf)
         return FrontierClusters(members, centroids_rc, counts * view.resolution_m**2, not_costed, -not_costed,
                                 self.gains_m2(view, members), goal_cells)
@@ -322,7 +319,7 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
             was_predicted = np.ones((1, 1), dtype=bool)
         w = observed.shape[1]
         seeds = np.concatenate([m[:, 0] * w + m[:, 1] for m in members]).astype(np.int64)
-        labels = np.concatenate([np.full(len(m), k, np.int32) for k, m in enumerate(members)])
+        labels = np.repeat(np.arange(len(members), dtype=np.int32), [len(m) for m in members])
         radius_cells = int(round(cfg.gain_radius_m / view.resolution_m))
         # The flood reads "open" (unobserved, p <= obstacle_above) and the weight (1 - p, or the never-predicted
         # weight) of the cells it reaches only, instead of two whole-map arrays.
