@@ -65,9 +65,6 @@ class BeliefWindows(ObservationType):
     name = "belief_windows"
     with_prediction = True
 
-    def __init__(self, window_cells: int, overview_cells: int, **options: Any) -> None:
-        super().__init__(window_cells, overview_cells, **options)
-
     def space(self) -> spaces.Dict:
         s, g = self.window_cells, self.overview_cells
         entries = {"observed": spaces.Box(0, 255, (3, s, s), np.uint8)}
