@@ -21,7 +21,7 @@ import pytest
 from senseexpo_gym.errors import ConfigError
 from senseexpo_gym.evaluation import EvaluationConfig, EvaluationResult, MapSpec, PolicySpec, evaluate, procedural_maps
 from senseexpo_gym.evaluation.cli import main as bench_main
-from senseexpo_gym.evaluation.executor import LocalProcessExecutor, RayExecutor, check_backend, make_executor
+from senseexpo_gym.evaluation.executor import LocalProcessExecutor, RayExecutor, check_backend, make_executor, threads_per_worker
 from senseexpo_gym.evaluation.results import TRACE_COLUMNS
 from senseexpo_gym.evaluation.sweep import expand_grid, load_sweep, parse_sweep
 
@@ -64,6 +64,15 @@ def stored_identities(out_dir: Path) -> dict[str, tuple]:
 def exploding_policy_factory(env):
     """A policy factory that fails in the worker, before the episode's first step."""
     raise RuntimeError("factory exploded in the worker")
+
+
+def thread_report_factory(env):
+    """A policy factory that fails with the worker's torch and OpenMP thread counts as its message."""
+    import os
+
+    import torch
+
+    raise RuntimeError(f"threads torch={torch.get_num_threads()} omp={os.environ.get('OMP_NUM_THREADS')}")
 
 
 @pytest.fixture(scope="module")
@@ -141,6 +150,15 @@ def test_a_job_that_cannot_reach_its_worker_is_recorded_as_failed_and_the_others
     assert records["lambda"].termination == "error" and "pickle" in records["lambda"].error.lower(), records["lambda"].error
     assert records["nearest_frontier"].termination == "max_steps" and records["nearest_frontier"].summary.steps == 3
     assert {e.key.policy: e.termination for e in EvaluationResult.load(tmp_path).episodes} == {"lambda": "error", "nearest_frontier": "max_steps"}
+
+
+def test_local_pool_workers_share_the_cores_instead_of_each_taking_all_of_them(tmp_path):
+    """torch's default of one thread per core in each worker oversubscribed a 2-core machine 3-4x per episode."""
+    assert [threads_per_worker(w, cpus=8) for w in (1, 2, 3, 8, 16)] == [8, 4, 2, 1, 1]
+    config = EvaluationConfig(max_steps=3, progress=False, out_dir=None, env_overrides={"predictor": "smoothing"}, workers=2)
+    result = evaluate([PolicySpec("threads", factory=thread_report_factory)], procedural_maps(1, "flat"), [None], [0, 1], config)
+    expected = threads_per_worker(2)
+    assert [e.error for e in result.episodes] == [f"RuntimeError: threads torch={expected} omp={expected}"] * 2
 
 
 # ---------------------------------------------------------------------- choosing a backend

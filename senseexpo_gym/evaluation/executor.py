@@ -8,7 +8,9 @@ its workers (process pool, Ray connection) on exit. Every backend runs the same
 where it ran; the caller (:func:`~senseexpo_gym.evaluation.runner.evaluate`) stores the records.
 
 * :class:`LocalProcessExecutor`: in this process with one worker, else a spawn-context
-  ``ProcessPoolExecutor`` on this machine.
+  ``ProcessPoolExecutor`` on this machine whose workers share the CPUs
+  (:func:`threads_per_worker`): torch's default of one thread per core in every worker
+  oversubscribes the cores, and measured 3-4x slower per episode on a 2-core machine.
 * :class:`RayExecutor`: Ray remote tasks, one CPU each, on a local Ray instance
   (``address=None``, ``num_cpus=workers``) or an existing cluster (``address="HOST:PORT"``).
   Ray is optional (``pip install 'senseexpo_gym[ray]'``) and imported only here, when used.
@@ -25,6 +27,7 @@ import concurrent.futures
 import importlib.util
 import logging
 import multiprocessing
+import os
 import re
 import socket
 from typing import TYPE_CHECKING, Any, Iterator, Sequence
@@ -65,7 +68,8 @@ class LocalProcessExecutor(EpisodeExecutor):
     """Episodes on this machine: in this process with ``workers == 1`` (or one job), else a spawn-context process pool.
 
     The pool is started on the first parallel :meth:`run` and kept until :meth:`close`, so its
-    workers' env caches (one env per map) serve every later run too.
+    workers' env caches (one env per map) serve every later run too. Each worker runs torch (and
+    OpenMP) with :func:`threads_per_worker` threads; the in-process path keeps this process's setting.
     """
 
     def __init__(self, workers: int = 1) -> None:
@@ -82,7 +86,9 @@ class LocalProcessExecutor(EpisodeExecutor):
                 yield run_episode(job)
             return
         if self._pool is None:
-            self._pool = concurrent.futures.ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
+            self._pool = concurrent.futures.ProcessPoolExecutor(
+                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                initializer=limit_worker_threads, initargs=(threads_per_worker(self.workers),))
         futures = {self._pool.submit(run_episode, job): job for job in jobs}
         try:
             for future in concurrent.futures.as_completed(futures):
@@ -172,6 +178,22 @@ class RayExecutor(EpisodeExecutor):
         self._remote = None
 
 
+# ---------------------------------------------------------------------- worker threads
+def threads_per_worker(workers: int, cpus: int | None = None) -> int:
+    """Intra-op threads for each of ``workers`` processes sharing ``cpus`` cores (default: this machine's): at least 1."""
+    cpus = cpus or os.cpu_count() or 1
+    return max(1, cpus // workers)
+
+
+def limit_worker_threads(threads: int) -> None:
+    """Pool-worker initializer: ``threads`` OpenMP / torch intra-op threads in this process (ONNX Runtime sessions built
+    later follow torch's count, see :class:`~senseexpo_gym.predictors.torch_predictor.OnnxRuntimePredictor`)."""
+    os.environ["OMP_NUM_THREADS"] = str(threads)
+    import torch
+
+    torch.set_num_threads(threads)
+
+
 # ---------------------------------------------------------------------- choosing a backend
 def make_executor(backend: str = "local", workers: int = 1, address: str | None = None) -> EpisodeExecutor:
     """The executor for ``backend`` (:data:`BACKENDS`); a :class:`ConfigError` naming the problem and the fix otherwise."""
@@ -243,5 +265,5 @@ def failed_record(job: "EpisodeJob", exc: BaseException) -> "EpisodeRecord":
 
 __all__ = [
     "BACKENDS", "RAY_INSTALL_HINT", "EpisodeExecutor", "LocalProcessExecutor", "RayExecutor", "make_executor", "check_backend",
-    "check_address", "probe_head", "import_ray", "failed_record",
+    "check_address", "probe_head", "import_ray", "failed_record", "threads_per_worker", "limit_worker_threads",
 ]
