@@ -2,15 +2,33 @@
 
 Every writer in the library goes through :func:`atomic_write`: the data goes to a temporary
 file in the target's folder, is flushed and fsync'ed, then ``os.replace`` swaps it in.
+:func:`content_sha256` is the one hash of a file's content (checkpoints, graphs, weights).
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import os
 import stat
 import tempfile
 from pathlib import Path
 from typing import Any, BinaryIO, Callable
+
+
+def content_sha256(path: str | os.PathLike) -> str:
+    """SHA-256 (hex) of a file's content, cached per path, size and modification time; ``OSError`` when it cannot be read."""
+    stat_result = Path(path).stat()
+    return _content_sha256(str(Path(path).resolve()), stat_result.st_size, stat_result.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=256)
+def _content_sha256(path: str, size: int, mtime_ns: int) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as stream:
+        for block in iter(lambda: stream.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], None], mode: int | None = None) -> Path:

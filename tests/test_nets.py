@@ -402,3 +402,33 @@ def test_onnx_export_matches_eager_and_says_what_to_install_when_absent(tmp_path
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "onnx" else real_find_spec(name, *a))
     with pytest.raises(ModuleNotFoundError, match="pip install onnx"):
         export_onnx(model, tmp_path / "absent.onnx", window_cells=64)
+
+
+def test_a_checkpoints_logits_graph_runs_its_forward_pass_with_onnx_runtime_and_a_stale_one_is_ignored(tmp_path):
+    """``export_checkpoint_onnx`` writes ``net.onnx`` beside ``net.pt``; ``runtime="auto"`` runs it only while it records that
+    checkpoint's SHA-256, falls back to torch for other window sizes, and the fingerprint counts the graph it runs."""
+    from senseexpo_gym.evaluation.fingerprint import checkpoint_files
+    from senseexpo_gym.predictors.torch_predictor import checkpoint_onnx_path, export_checkpoint_onnx
+
+    checkpoint = save_checkpoint(tmp_path / "net.pt", _trained_state(SenseExpoNet()), extra={"temperature": 2.0})
+    graph = export_checkpoint_onnx(checkpoint, window_cells=64)
+    assert graph == checkpoint_onnx_path(checkpoint) == tmp_path / "net.onnx"
+    eager = TorchPredictor.from_checkpoint(checkpoint, runtime="torch")
+    fast = TorchPredictor.from_checkpoint(checkpoint)
+    assert (eager.runtime, fast.runtime, fast.temperature) == ("torch", "onnxruntime", 2.0)
+    windows = np.random.default_rng(1).random((3, 3, 64, 64)).astype(np.float32)
+    np.testing.assert_allclose(fast.predict_logits(windows), eager.predict_logits(windows), atol=1e-4)
+    np.testing.assert_allclose(fast(windows), eager(windows), atol=1e-5)
+    assert not np.array_equal(fast(windows), eager(windows))  # it really is another runtime, not torch again
+    np.testing.assert_allclose(fast.with_temperature(1.0)(windows), torch.sigmoid(torch.from_numpy(eager.predict_logits(windows))).numpy(), atol=1e-5)
+    other_size = windows[:, :, :32, :32].copy()  # the graph's side is fixed at export: torch runs the rest
+    np.testing.assert_array_equal(fast(other_size), eager(other_size))
+    assert checkpoint_files(str(checkpoint)) == [checkpoint, graph]
+
+    save_checkpoint(checkpoint, _trained_state(SenseExpoNet()))  # retrained at the same path: the graph is stale
+    assert TorchPredictor.from_checkpoint(checkpoint).runtime == "torch"
+    assert checkpoint_files(str(checkpoint)) == [checkpoint]
+    with pytest.raises(PredictorError, match=r"runtime 'onnxruntime'.*net\.onnx exported from this checkpoint"):
+        TorchPredictor.from_checkpoint(checkpoint, runtime="onnxruntime")
+    with pytest.raises(ConfigError, match="predictor runtime 'fast'.*auto, torch, onnxruntime"):
+        TorchPredictor.from_checkpoint(checkpoint, runtime="fast")

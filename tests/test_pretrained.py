@@ -101,3 +101,27 @@ def test_the_bce_fine_tune_and_the_lama_ensemble_members_load_with_their_recipes
     assert subsets == ["0/3", "1/3", "2/3"]  # disjoint thirds of the training floors
     variance = np.var(np.stack(predictions), axis=0)[unobserved[:32]]
     assert (variance > 0.01).mean() > 0.01  # the members disagree somewhere: the ensemble variance MapEx scores is real
+
+
+def test_the_shipped_senseexpo_graphs_run_their_checkpoints_with_onnx_runtime(kth_test_windows):
+    """The env default runs through ONNX Runtime (the faster CPU path) and predicts what torch does on real KTH windows."""
+    import onnxruntime  # noqa: F401  (the test extras require it: no silent skip)
+
+    from senseexpo_gym.predictors.torch_predictor import TorchPredictor, checkpoint_onnx_path, onnx_runtime_graph
+
+    windows, _ = kth_test_windows
+    windows = windows[:48]
+    for name in pretrained.PRETRAINED:
+        path = pretrained.pretrained_checkpoint_path(name)
+        assert checkpoint_onnx_path(path).is_file() == (name in pretrained.ONNX_GRAPHS), name  # LaMa-S / U-Net-S: torch is faster
+        assert make_predictor(name).runtime == ("onnxruntime" if name in pretrained.ONNX_GRAPHS else "torch"), name
+    for name in pretrained.ONNX_GRAPHS:
+        path = pretrained.pretrained_checkpoint_path(name)
+        assert onnx_runtime_graph(path) == checkpoint_onnx_path(path)  # the graph records this checkpoint's hash
+        fast, eager = make_predictor(name)(windows), TorchPredictor.from_checkpoint(path, runtime="torch")(windows)
+        np.testing.assert_allclose(fast, eager, atol=1e-4)
+        # the planner's bands (free < 0.1, occupied > 0.9) agree on all but a handful of the 3.1M cells
+        for threshold in (0.1, 0.9):
+            assert np.count_nonzero((fast < threshold) != (eager < threshold)) <= 20, (name, threshold)
+    calibrated = make_predictor("senseexpo-s-calibrated")
+    assert calibrated.runtime == "onnxruntime" and calibrated.temperature == pytest.approx(3.782)

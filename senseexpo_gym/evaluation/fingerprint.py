@@ -11,8 +11,10 @@ one changed:
   the weights a learned policy loads (``learned_frontier``), or, for a factory-built policy, its
   overrides and the factory's qualified name;
 * ``checkpoints``: the SHA-256 of the *content* of every checkpoint file the env's predictor and
-  the policy's predictors load (shipped ones included), so a checkpoint retrained at the same
-  path invalidates exactly the episodes that used it.
+  the policy's predictors load (shipped ones included), and of the ONNX graph that runs one when
+  ONNX Runtime does (:func:`~senseexpo_gym.predictors.torch_predictor.onnx_runtime_graph`), so a
+  checkpoint retrained at the same path, or a change of runtime, invalidates exactly the
+  episodes that used it.
 
 The fingerprint is the hash of the four part hashes plus the start and seed.
 """
@@ -27,6 +29,7 @@ import subprocess
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+from senseexpo_gym.atomic import content_sha256
 from senseexpo_gym.errors import ConfigError
 
 #: Provenance parts, in the order :func:`changed_parts` names them.
@@ -59,7 +62,8 @@ def code_identity() -> dict[str, Any]:
 
 
 def checkpoint_files(spec: Any) -> list[Path]:
-    """The checkpoint files a predictor spec loads: a path, a shipped name (or its ``-calibrated`` form), or a list of them.
+    """The checkpoint files a predictor spec loads: a path, a shipped name (or its ``-calibrated`` form), or a list of them,
+    each followed by the ONNX graph that runs it when ONNX Runtime will.
 
     Non-file predictors (``none``, ``smoothing``, ``oracle``, instances, entry points) load none:
     the code identity covers them.
@@ -70,31 +74,32 @@ def checkpoint_files(spec: Any) -> list[Path]:
 
     if isinstance(spec, (list, tuple)):
         return [path for member in spec for path in checkpoint_files(member)]
+    checkpoint = None
     if isinstance(spec, Path) or (isinstance(spec, str) and spec.endswith(CHECKPOINT_SUFFIXES)):
-        return [Path(spec).expanduser()]
-    if isinstance(spec, str):
+        checkpoint = Path(spec).expanduser()
+    elif isinstance(spec, str):
         base = spec[: -len(CALIBRATED_SUFFIX)] if spec.endswith(CALIBRATED_SUFFIX) else spec
         if base in PRETRAINED:
-            return [pretrained_checkpoint_path(base)]
-    return []
+            checkpoint = pretrained_checkpoint_path(base)
+    if checkpoint is None:
+        return []
+    graph = _runtime_graph(checkpoint)
+    return [checkpoint] if graph is None else [checkpoint, graph]
+
+
+def _runtime_graph(checkpoint: Path) -> Path | None:
+    """The ONNX graph ``runtime="auto"`` runs for ``checkpoint`` (None for a missing checkpoint: :func:`file_sha256` reports it)."""
+    from senseexpo_gym.predictors.torch_predictor import onnx_runtime_graph
+
+    return onnx_runtime_graph(checkpoint) if checkpoint.is_file() else None
 
 
 def file_sha256(path: Path) -> str:
-    """SHA-256 of a file's content (cached per path, size and modification time); a clear error when it is missing."""
+    """SHA-256 of a file's content (:func:`~senseexpo_gym.atomic.content_sha256`); a clear error when it is missing."""
     try:
-        stat = Path(path).stat()
+        return content_sha256(path)
     except OSError as exc:
         raise ConfigError(f"checkpoint {path} cannot be read ({exc.strerror or exc}); pass an existing checkpoint file") from exc
-    return _file_sha256(str(Path(path).resolve()), stat.st_size, stat.st_mtime_ns)
-
-
-@functools.lru_cache(maxsize=256)
-def _file_sha256(path: str, size: int, mtime_ns: int) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as stream:
-        for block in iter(lambda: stream.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def checkpoint_hashes(specs: Iterable[Any]) -> dict[str, str]:

@@ -3,6 +3,9 @@ and ``"lama-s-subset-0/1/2"`` (the LaMa-S ensemble members of the MapEx-style ba
 
 The files live in the package (``senseexpo_gym/predictors/weights/``, see ``MODEL_CARD.md``
 there) and are found with :mod:`importlib.resources`, so they work offline on a fresh install.
+The checkpoints of :data:`ONNX_GRAPHS` come with their ONNX logits graph, which the predictor
+runs with ONNX Runtime when it is installed (the ``onnx`` extra; see
+:mod:`senseexpo_gym.predictors.torch_predictor`).
 Importing this module registers the names with
 :func:`~senseexpo_gym.predictors.registry.register_predictor`; torch is imported only when a
 predictor is built.
@@ -32,6 +35,9 @@ PRETRAINED: dict[str, tuple[str, str]] = {
     "lama-s-subset-1": ("lama_s_subset_1.pt", "lama"),
     "lama-s-subset-2": ("lama_s_subset_2.pt", "lama"),
 }
+#: Shipped checkpoints with their ONNX logits graph beside them (``name.onnx``): those ONNX Runtime runs faster than torch
+#: on the CPU (``benchmarks/bench_predictor_latency.py``: SenseExpoNet-S 31 vs 46 ms on one thread; LaMa-S is slower, 80 vs 55 ms).
+ONNX_GRAPHS = ("senseexpo-s", "senseexpo-s-bce")
 #: Shipped ensembles by name: ``senseexpo-bench --mapex-predictor lama-s-ensemble`` expands to its members.
 ENSEMBLES: dict[str, tuple[str, ...]] = {"lama-s-ensemble": ("lama-s-subset-0", "lama-s-subset-1", "lama-s-subset-2")}
 
@@ -53,6 +59,13 @@ def load_pretrained(name: str, device: str = "cpu") -> Predictor:
 
     _, arch = PRETRAINED.get(name, (None, None))
     return TorchPredictor.from_checkpoint(pretrained_checkpoint_path(name), device=device, name=name, expected_arch=arch)
+
+
+def export_shipped_graphs() -> list[Path]:
+    """Re-export the ONNX logits graphs of :data:`ONNX_GRAPHS` (needed after retraining one of them; the ``onnx`` extra)."""
+    from senseexpo_gym.predictors.torch_predictor import export_checkpoint_onnx
+
+    return [export_checkpoint_onnx(pretrained_checkpoint_path(name)) for name in ONNX_GRAPHS]
 
 
 def _register_all() -> None:

@@ -10,8 +10,16 @@
 * :func:`export_onnx` writes the network's *probabilities* graph (with the temperature divided
   into the logits inside the graph) to an ONNX file (optional
   packages ``onnx`` + ``onnxscript``), and :class:`OnnxRuntimePredictor` runs such a file
-  with ONNX Runtime (optional package ``onnxruntime``), the fastest CPU path measured by
-  ``benchmarks/bench_predictor_latency.py``.
+  with ONNX Runtime (optional package ``onnxruntime``).
+* Runtimes (:data:`RUNTIMES`): a checkpoint may have its *logits* graph beside it
+  (``name.onnx`` next to ``name.pt``, written by :func:`export_checkpoint_onnx`, recording the
+  checkpoint's SHA-256). :meth:`TorchPredictor.from_checkpoint` with ``runtime="auto"`` (the
+  default) then runs the network's forward pass with ONNX Runtime when it is installed, and
+  with torch otherwise; everything else (temperature, logits, the ``model`` for training and
+  calibration) stays the same. The shipped SenseExpoNet-S checkpoints come with their graph,
+  because ONNX Runtime runs them 1.5x faster than torch on one CPU thread (31 vs 46 ms per
+  256 x 256 window); LaMa-S does not, because ONNX Runtime runs it slower (80 vs 55 ms).
+  Probabilities from the two runtimes differ by up to about 2e-5.
 
 Threads: nothing here changes torch's global thread count unless asked (``num_threads``),
 because ``torch.set_num_threads`` is process-wide; torch's default (one thread per physical
@@ -29,10 +37,12 @@ workers wants.
 from __future__ import annotations
 
 import contextlib
+import functools
 import importlib.util
 import io
 import logging
 import os
+import tempfile
 import warnings
 from pathlib import Path
 from typing import Any
@@ -41,6 +51,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from senseexpo_gym.atomic import atomic_write_bytes, content_sha256
 from senseexpo_gym.errors import ConfigError, MapNotFoundError, PredictorError
 from senseexpo_gym.predictors.base import Predictor
 from senseexpo_gym.predictors.checkpoint import checkpoint_temperature, load_checkpoint
@@ -85,6 +96,76 @@ def check_temperature(temperature: object, where: str = "temperature") -> float:
     return float(temperature)
 
 
+#: How a :class:`TorchPredictor` runs its network's forward pass: ``"auto"`` (ONNX Runtime when the checkpoint has a
+#: matching logits graph beside it and onnxruntime is installed, else torch), ``"torch"``, ``"onnxruntime"``.
+RUNTIMES = ("auto", "torch", "onnxruntime")
+#: ONNX metadata key: the SHA-256 of the checkpoint file a logits graph was exported from.
+ONNX_CHECKPOINT_SHA256_KEY = "senseexpo_gym.checkpoint_sha256"
+#: Input name of the graphs written here.
+ONNX_INPUT_NAME = "windows"
+#: How to get the optional ONNX packages.
+ONNX_INSTALL_HINT = "pip install 'senseexpo_gym[onnx]'"
+
+
+def checkpoint_onnx_path(checkpoint: str | Path) -> Path:
+    """Where a checkpoint's logits graph lives: ``name.onnx`` beside ``name.pt``."""
+    return Path(checkpoint).with_suffix(".onnx")
+
+
+@functools.lru_cache(maxsize=64)
+def _graph_checkpoint_sha256(onnx_path: str, size: int, mtime_ns: int) -> str | None:
+    """The checkpoint SHA-256 recorded in an ONNX file's metadata (None when absent or unreadable); cached per file version."""
+    import onnxruntime
+
+    try:
+        session = onnxruntime.InferenceSession(onnx_path, providers=["CPUExecutionProvider"])
+    except Exception:  # noqa: BLE001 - a corrupt graph is no graph: the predictor runs with torch
+        return None
+    return session.get_modelmeta().custom_metadata_map.get(ONNX_CHECKPOINT_SHA256_KEY)
+
+
+def onnx_runtime_graph(checkpoint: str | Path) -> Path | None:
+    """The logits graph ``runtime="auto"`` runs for ``checkpoint``: its ``.onnx`` sibling when onnxruntime is installed and
+    the graph records this checkpoint's SHA-256, else None (the predictor runs with torch)."""
+    graph = checkpoint_onnx_path(checkpoint)
+    if importlib.util.find_spec("onnxruntime") is None or not graph.is_file():
+        return None
+    stat = graph.stat()
+    recorded = _graph_checkpoint_sha256(str(graph.resolve()), stat.st_size, stat.st_mtime_ns)
+    return graph if recorded is not None and recorded == content_sha256(checkpoint) else None
+
+
+class _OnnxLogits:
+    """An ONNX Runtime session over a logits graph: (N, C, S, S) float32 -> (N, 1, S, S) float32 logits.
+
+    Intra-op threads follow torch's count when the session is built (one in the evaluation's pool workers); idle
+    threads sleep rather than spin, which the latency benchmark measured as fast and is safer on a shared machine.
+    """
+
+    def __init__(self, path: Path) -> None:
+        import onnxruntime
+
+        options = onnxruntime.SessionOptions()
+        options.intra_op_num_threads = torch.get_num_threads()
+        options.inter_op_num_threads = 1
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        try:
+            self.session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own Fail / InvalidGraph / InvalidProtobuf classes
+            raise PredictorError(f"ONNX file {path} cannot be loaded by ONNX Runtime: {exc}") from exc
+        (self.input,) = self.session.get_inputs()
+        self.window_shape = tuple(self.input.shape[1:])
+        self.path = path
+
+    def accepts(self, batch: np.ndarray) -> bool:
+        """Whether the graph runs this batch (its channels and window side were fixed at export)."""
+        return tuple(batch.shape[1:]) == self.window_shape
+
+    def __call__(self, batch: np.ndarray) -> np.ndarray:
+        (logits,) = self.session.run(None, {self.input.name: batch})
+        return logits
+
+
 class TorchPredictor(Predictor):
     """A :class:`Predictor` backed by a torch occupancy network (returns ``sigmoid(logits / temperature)``).
 
@@ -92,6 +173,9 @@ class TorchPredictor(Predictor):
     place and put in eval mode; ``batch_size`` windows are run per forward pass.
     ``temperature`` (> 0, default 1 = the network's own probabilities) divides the logits
     before the sigmoid: > 1 softens over-confident outputs, < 1 sharpens them.
+    ``onnx_graph`` (a logits graph of this same network, see :func:`export_checkpoint_onnx`) runs the
+    forward pass with ONNX Runtime instead, for windows of the exported size on the CPU; ``runtime``
+    then says ``"onnxruntime"``.
     """
 
     def __init__(
@@ -103,6 +187,7 @@ class TorchPredictor(Predictor):
         channels_last: bool = True,
         num_threads: int | None = None,
         temperature: float = 1.0,
+        onnx_graph: "str | Path | _OnnxLogits | None" = None,
     ) -> None:
         if not isinstance(model, OccupancyNet):
             raise PredictorError(f"TorchPredictor needs an OccupancyNet (SenseExpoNet, UNet, LamaGenerator), got {type(model).__name__}")
@@ -115,27 +200,49 @@ class TorchPredictor(Predictor):
         self.batch_size = batch_size
         self.name = name or f"{model.arch_name}-{getattr(model.config, 'size', '?')}"
         self.model = model.to(self.device, memory_format=torch.channels_last if self.channels_last else torch.contiguous_format).eval()
+        if onnx_graph is not None and self.device.type != "cpu":
+            raise ConfigError(f"TorchPredictor {self.name!r}: an ONNX graph runs on the CPU only, not on device {self.device}")
+        if onnx_graph is not None and not isinstance(onnx_graph, _OnnxLogits):
+            _require_modules("TorchPredictor with an ONNX graph", "onnxruntime")
+            onnx_graph = _OnnxLogits(Path(onnx_graph))
+        self._onnx = onnx_graph
+
+    @property
+    def runtime(self) -> str:
+        """What runs the forward pass: ``"onnxruntime"`` (windows of the exported size) or ``"torch"``."""
+        return "torch" if self._onnx is None else "onnxruntime"
 
     @classmethod
     def from_checkpoint(
         cls, path: str | Path, device: str | torch.device = "cpu", name: str | None = None, expected_arch: str | None = None,
-        temperature: float | None = None, **kwargs: Any,
+        temperature: float | None = None, runtime: str = "auto", **kwargs: Any,
     ) -> "TorchPredictor":
         """Rebuild the network saved by :func:`~senseexpo_gym.predictors.checkpoint.save_checkpoint` and wrap it.
 
-        ``temperature=None`` takes the checkpoint's ``extra["temperature"]`` (1 when absent).
+        ``temperature=None`` takes the checkpoint's ``extra["temperature"]`` (1 when absent). ``runtime``
+        (:data:`RUNTIMES`): ``"auto"`` runs the checkpoint's logits graph (:func:`onnx_runtime_graph`) with ONNX
+        Runtime on the CPU when there is one, ``"torch"`` never does, ``"onnxruntime"`` must.
         """
+        if runtime not in RUNTIMES:
+            raise ConfigError(f"predictor runtime {runtime!r} for checkpoint {path}: must be one of {', '.join(RUNTIMES)}")
         model, meta = load_checkpoint(path, expected_arch=expected_arch)
         if not isinstance(model, OccupancyNet):
             raise PredictorError(f"checkpoint {path} holds a {model.arch_name!r} network, which is not a map predictor")
         if temperature is None:
             temperature = checkpoint_temperature(meta, path)
-        return cls(model, device=device, name=name or Path(path).stem, temperature=temperature, **kwargs)
+        graph = None
+        if runtime != "torch" and torch.device(device).type == "cpu":
+            graph = onnx_runtime_graph(path)
+        if runtime == "onnxruntime" and graph is None:
+            installed = "installed" if importlib.util.find_spec("onnxruntime") is not None else f"not installed: {ONNX_INSTALL_HINT}"
+            raise PredictorError(f"runtime 'onnxruntime' for checkpoint {path}: needs the CPU, the onnxruntime package ({installed}) and "
+                                 f"a logits graph {checkpoint_onnx_path(path)} exported from this checkpoint (export_checkpoint_onnx)")
+        return cls(model, device=device, name=name or Path(path).stem, temperature=temperature, onnx_graph=graph, **kwargs)
 
     def with_temperature(self, temperature: float, name: str | None = None) -> "TorchPredictor":
         """Another predictor over the SAME network (weights shared, not copied) with another temperature."""
         return type(self)(self.model, device=self.device, name=name or self.name, batch_size=self.batch_size,
-                          channels_last=self.channels_last, temperature=temperature)
+                          channels_last=self.channels_last, temperature=temperature, onnx_graph=self._onnx)
 
     def predict_logits(self, windows: np.ndarray) -> np.ndarray:
         """(N, 3, S, S) float32 binary windows -> (N, S, S) float32 raw network logits (no temperature)."""
@@ -151,10 +258,14 @@ class TorchPredictor(Predictor):
         outputs = []
         with torch.inference_mode():
             for start in range(0, batch.shape[0], self.batch_size):
-                x = torch.from_numpy(batch[start : start + self.batch_size]).to(self.device)
-                if self.channels_last:
-                    x = x.contiguous(memory_format=torch.channels_last)
-                logits = self.model(x)[:, 0].float()
+                chunk = batch[start : start + self.batch_size]
+                if self._onnx is not None and self._onnx.accepts(chunk):
+                    logits = torch.from_numpy(self._onnx(chunk))[:, 0]
+                else:
+                    x = torch.from_numpy(chunk).to(self.device)
+                    if self.channels_last:
+                        x = x.contiguous(memory_format=torch.channels_last)
+                    logits = self.model(x)[:, 0].float()
                 if probabilities:
                     logits = torch.sigmoid(logits if self.temperature == 1.0 else logits / self.temperature)
                 outputs.append(logits.cpu().numpy())
@@ -183,8 +294,13 @@ def _require_modules(purpose: str, *modules: str) -> None:
         raise ModuleNotFoundError(f"{purpose} needs the optional package(s) {absent}: pip install {' '.join(absent)}", name=absent[0])
 
 
-def export_onnx(model: "OccupancyNet | TorchPredictor", path: str | Path, window_cells: int = 256, temperature: float | None = None) -> Path:
+def export_onnx(model: "OccupancyNet | TorchPredictor", path: str | Path, window_cells: int = 256, temperature: float | None = None,
+                output: str = "probabilities", metadata: dict[str, str] | None = None) -> Path:
     """Export ``model``'s probability graph: input "windows" (N, 3, S, S) -> output "occupancy" (N, 1, S, S).
+
+    ``output="logits"`` exports the network's forward pass instead (output "logits", no temperature):
+    the graph a :class:`TorchPredictor` runs with ``onnx_graph``. ``metadata`` goes into the file's
+    metadata properties. The file is written atomically.
 
     Uses torch's dynamo ONNX exporter (``rfft2``/``irfft2`` become ONNX DFT ops, opset 18).
     The window side S is fixed to ``window_cells``; the batch size N is dynamic.
@@ -194,6 +310,8 @@ def export_onnx(model: "OccupancyNet | TorchPredictor", path: str | Path, window
     Needs the optional packages ``onnx`` and ``onnxscript``.
     """
     _require_modules("ONNX export", "onnx", "onnxscript")
+    if output not in ("probabilities", "logits"):
+        raise ConfigError(f"export_onnx output {output!r}: must be 'probabilities' or 'logits'")
     if isinstance(model, TorchPredictor):
         temperature = model.temperature if temperature is None else temperature
         model = model.model
@@ -205,27 +323,50 @@ def export_onnx(model: "OccupancyNet | TorchPredictor", path: str | Path, window
         raise MapNotFoundError(f"cannot write ONNX file {path}: folder {path.parent} does not exist")
     example = torch.zeros(2, model.in_channels, window_cells, window_cells)
     model.check_input(example)
-    graph = _ProbabilityGraph(model, temperature).eval()
+    graph = _ProbabilityGraph(model, temperature).eval() if output == "probabilities" else model.eval()
     batch = torch.export.Dim("batch", min=1, max=4096)
     exporter_log = logging.getLogger("torch.onnx")
     previous_level = exporter_log.level
     exporter_log.setLevel(logging.ERROR)  # it warns about absent torchvision ops we do not use
     try:
-        with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():  # it also prints progress lines
-            warnings.simplefilter("ignore")
+        with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings(), tempfile.TemporaryDirectory() as scratch:
+            warnings.simplefilter("ignore")  # it also prints progress lines
+            scratch_path = Path(scratch) / "graph.onnx"
             torch.onnx.export(
                 graph,
                 (example,),
-                str(path),
-                input_names=["windows"],
-                output_names=["occupancy"],
+                str(scratch_path),
+                input_names=[ONNX_INPUT_NAME],
+                output_names=["occupancy" if output == "probabilities" else "logits"],
                 dynamo=True,
                 opset_version=18,
-                dynamic_shapes={"windows": {0: batch}},
+                dynamic_shapes=({0: batch},),  # by position: the networks name their argument x
+                external_data=False,
             )
+            import onnx
+
+            proto = onnx.load(str(scratch_path))
+            if metadata:
+                existing = {prop.key: prop.value for prop in proto.metadata_props}
+                onnx.helper.set_model_props(proto, {**existing, **{key: str(value) for key, value in metadata.items()}})
+            atomic_write_bytes(path, proto.SerializeToString())
     finally:
         exporter_log.setLevel(previous_level)
     return path
+
+
+def export_checkpoint_onnx(checkpoint: str | Path, window_cells: int = 256) -> Path:
+    """Write ``checkpoint``'s logits graph beside it (:func:`checkpoint_onnx_path`), recording the checkpoint's SHA-256,
+    so that :meth:`TorchPredictor.from_checkpoint` runs it with ONNX Runtime; returns the graph's path.
+
+    Export it only where ONNX Runtime is the faster runtime for that network (``benchmarks/bench_predictor_latency.py``).
+    """
+    checkpoint = Path(checkpoint)
+    model, _ = load_checkpoint(checkpoint)
+    if not isinstance(model, OccupancyNet):
+        raise PredictorError(f"checkpoint {checkpoint} holds a {model.arch_name!r} network, which is not a map predictor")
+    return export_onnx(model, checkpoint_onnx_path(checkpoint), window_cells, output="logits",
+                       metadata={ONNX_CHECKPOINT_SHA256_KEY: content_sha256(checkpoint)})
 
 
 class OnnxRuntimePredictor(Predictor):
