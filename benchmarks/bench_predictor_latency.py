@@ -12,6 +12,10 @@ barrier and a 2-thread run can become tens of times slower than a 1-thread run; 
 ``OMP_WAIT_POLICY=PASSIVE`` there (it must be set before torch is imported). ONNX Runtime is
 measured with and without intra-op spinning ("ort-no-spin").
 
+The shipped SenseExpoNet-S is then timed the way the env runs it (``make_predictor("senseexpo-s")``,
+whose runtime is ONNX Runtime when installed, see ``senseexpo_gym.predictors.torch_predictor``)
+against its torch runtime, interleaved, with the ratio.
+
     OMP_WAIT_POLICY=PASSIVE python benchmarks/bench_predictor_latency.py [--runs 30] [--threads 2 1] [--skip-compile]
 """
 
@@ -31,7 +35,9 @@ import numpy as np
 import torch
 
 from senseexpo_gym.predictors.nets import OccupancyNet, SenseExpoNet, SenseExpoNetConfig, UNet, UNetConfig, count_parameters
-from senseexpo_gym.predictors.torch_predictor import export_onnx
+from senseexpo_gym.predictors.pretrained import pretrained_checkpoint_path
+from senseexpo_gym.predictors.registry import make_predictor
+from senseexpo_gym.predictors.torch_predictor import TorchPredictor, export_onnx
 
 WINDOW_CELLS = 256
 TARGET_MS = 30.0
@@ -142,6 +148,17 @@ def benchmark(threads: int, runs: int, warmup: int, compile_model: bool) -> list
             for name, values in timings.items():
                 median = statistics.median(values)
                 rows.append((label, name, statistics.fmean(values), median, min(values), max(values), eager_median / median, differences[name]))
+    env_default = make_predictor("senseexpo-s")  # built after set_num_threads: ONNX Runtime sessions take torch's count
+    shipped_torch = TorchPredictor.from_checkpoint(pretrained_checkpoint_path("senseexpo-s"), runtime="torch")
+    window = x.numpy()
+    shipped = {"torch": lambda: shipped_torch(window), f"env ({env_default.runtime})": lambda: env_default(window)}
+    timings = time_paths(shipped, runs, warmup)
+    difference = float(np.abs(shipped_torch(window) - env_default(window)).max())
+    torch_median = statistics.median(timings["torch"])
+    for name, values in timings.items():
+        median = statistics.median(values)
+        rows.append(("shipped S", name, statistics.fmean(values), median, min(values), max(values), torch_median / median,
+                     0.0 if name == "torch" else difference))
     print(f"{threads} thread(s): load average after  {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     return rows
 
@@ -150,11 +167,14 @@ def print_table(threads: int, rows: list[tuple]) -> None:
     """The latency table of one thread count, the SenseExpoNet / U-Net ratio and the target verdict."""
     print()
     print(f"--- {threads} thread(s) ---")
-    print(f"{'model':<15} {'path':<14} {'mean ms':>8} {'median':>8} {'min':>8} {'max':>8} {'x eager':>8} {'max|dp|':>9}")
+    print(f"{'model':<15} {'path':<18} {'mean ms':>8} {'median':>8} {'min':>8} {'max':>8} {'x base':>8} {'max|dp|':>9}")
     for label, name, mean, median, low, high, speedup, difference in rows:
-        print(f"{label:<15} {name:<14} {mean:8.2f} {median:8.2f} {low:8.2f} {high:8.2f} {speedup:8.2f} {difference:9.1e}")
+        print(f"{label:<15} {name:<18} {mean:8.2f} {median:8.2f} {low:8.2f} {high:8.2f} {speedup:8.2f} {difference:9.1e}")
+    print("x base: the eager median over this path's (the shipped model's: its torch runtime's over this one's)")
     senseexpo = [row for row in rows if row[0] == "SenseExpoNet-S"]
     fastest = min(senseexpo, key=lambda row: row[3])
+    env_row = next(row for row in rows if row[0] == "shipped S" and row[1].startswith("env"))
+    print(f"shipped SenseExpoNet-S as the env runs it ({env_row[1]}): {env_row[3]:.2f} ms median, {env_row[6]:.2f}x its torch runtime")
     unet_eager = next(row for row in rows if row[0] == "U-Net-S" and row[1] == "eager")
     senseexpo_eager = next(row for row in senseexpo if row[1] == "eager")
     print(f"SenseExpoNet-S eager / U-Net-S eager median: {senseexpo_eager[3] / unet_eager[3]:.2f}")

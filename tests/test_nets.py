@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import pickle
 from pathlib import Path
 
 import numpy as np
@@ -421,6 +422,8 @@ def test_a_checkpoints_logits_graph_runs_its_forward_pass_with_onnx_runtime_and_
     np.testing.assert_allclose(fast(windows), eager(windows), atol=1e-5)
     assert not np.array_equal(fast(windows), eager(windows))  # it really is another runtime, not torch again
     np.testing.assert_allclose(fast.with_temperature(1.0)(windows), torch.sigmoid(torch.from_numpy(eager.predict_logits(windows))).numpy(), atol=1e-5)
+    copied = pickle.loads(pickle.dumps(fast))  # e.g. an env sent to a worker: the copy opens its own session
+    assert copied.runtime == "onnxruntime" and np.array_equal(copied(windows), fast(windows))
     other_size = windows[:, :, :32, :32].copy()  # the graph's side is fixed at export: torch runs the rest
     np.testing.assert_array_equal(fast(other_size), eager(other_size))
     assert checkpoint_files(str(checkpoint)) == [checkpoint, graph]

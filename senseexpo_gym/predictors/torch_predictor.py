@@ -138,30 +138,42 @@ def onnx_runtime_graph(checkpoint: str | Path) -> Path | None:
 class _OnnxLogits:
     """An ONNX Runtime session over a logits graph: (N, C, S, S) float32 -> (N, 1, S, S) float32 logits.
 
-    Intra-op threads follow torch's count when the session is built (one in the evaluation's pool workers); idle
-    threads sleep rather than spin, which the latency benchmark measured as fast and is safer on a shared machine.
+    Intra-op threads follow torch's count when the session is built (one in the evaluation's pool workers), and idle
+    threads spin unless ``OMP_WAIT_POLICY=PASSIVE`` asks OpenMP (torch) not to: with 2 threads spinning measured
+    17.7 vs 29.2 ms per SenseExpoNet-S window, but on cores shared with other busy processes it collapses as torch does.
+    A forked child (whose copy of the session has lost its threads) and an unpickled copy build their own session.
     """
 
     def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self._open()
+
+    def _open(self) -> None:
         import onnxruntime
 
         options = onnxruntime.SessionOptions()
         options.intra_op_num_threads = torch.get_num_threads()
         options.inter_op_num_threads = 1
-        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        passive = os.environ.get("OMP_WAIT_POLICY", "").strip().upper() == "PASSIVE"
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0" if passive else "1")
         try:
-            self.session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+            self.session = onnxruntime.InferenceSession(str(self.path), options, providers=["CPUExecutionProvider"])
         except Exception as exc:  # onnxruntime raises its own Fail / InvalidGraph / InvalidProtobuf classes
-            raise PredictorError(f"ONNX file {path} cannot be loaded by ONNX Runtime: {exc}") from exc
+            raise PredictorError(f"ONNX file {self.path} cannot be loaded by ONNX Runtime: {exc}") from exc
         (self.input,) = self.session.get_inputs()
         self.window_shape = tuple(self.input.shape[1:])
-        self.path = path
+        self._pid = os.getpid()
+
+    def __reduce__(self) -> tuple:
+        return (type(self), (self.path,))
 
     def accepts(self, batch: np.ndarray) -> bool:
         """Whether the graph runs this batch (its channels and window side were fixed at export)."""
         return tuple(batch.shape[1:]) == self.window_shape
 
     def __call__(self, batch: np.ndarray) -> np.ndarray:
+        if self._pid != os.getpid():
+            self._open()
         (logits,) = self.session.run(None, {self.input.name: batch})
         return logits
 
