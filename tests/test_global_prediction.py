@@ -295,3 +295,30 @@ def test_the_env_shares_its_prediction_lazily_and_mapex_can_plan_on_it(data_root
     assert oracle.reset(seed=0)[1]["planner_view"].global_prediction is None
     env.close()
     oracle.close()
+
+
+def test_mc_dropout_of_the_shipped_senseexpo_net_samples_its_torch_module_not_the_onnx_graph(data_root):
+    """The shipped SenseExpoNet-S runs through ONNX Runtime, whose graph has no dropout: MC dropout must still sample masks."""
+    from senseexpo_gym.predictors.pretrained import pretrained_checkpoint_path
+    from senseexpo_gym.predictors.registry import make_predictor
+    from senseexpo_gym.predictors.torch_predictor import TorchPredictor
+
+    grid = load_kth_grid(data_root / "kth" / "grids" / "50052750")
+    belief = BeliefMap.for_grid(grid)
+    Lidar(LidarConfig(), grid).scan_into(belief, grid.start_poses[0], np.random.default_rng(0))
+    fast = make_predictor("senseexpo-s")
+    eager = TorchPredictor.from_checkpoint(pretrained_checkpoint_path("senseexpo-s"), runtime="torch")
+    assert (fast.runtime, eager.runtime) == ("onnxruntime", "torch")
+    results = []
+    for predictor in (fast, eager):
+        service = GlobalPredictionService(predictor, window_cells=256, mc_dropout_samples=3)
+        assert service.method == "mc_dropout"
+        service.reset(7)
+        results.append(service.refresh(belief.observed, 0))
+    unknown = belief.observed == UNKNOWN
+    assert results[0].variance[unknown].max() > 1e-3  # the passes differ: the masks were sampled
+    np.testing.assert_array_equal(results[0].variance, results[1].variance)  # exactly the torch runtime's passes
+    np.testing.assert_array_equal(results[0].mean, results[1].mean)
+    window = np.zeros((1, 3, 256, 256), np.float32)
+    window[:, 1] = 1.0
+    assert not np.array_equal(fast(window), eager(window))  # outside MC dropout the graph runs again

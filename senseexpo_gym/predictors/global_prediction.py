@@ -31,6 +31,7 @@ depends on its own cells only, so with a deterministic predictor this equals pre
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from dataclasses import dataclass
 from typing import Any, Iterator, Sequence
@@ -196,9 +197,12 @@ class GlobalPredictionService:
 
             draw_seed = int(np.random.SeedSequence([self._dropout_seed, self._dropout_draws]).generate_state(1)[0])
             self._dropout_draws += 1
-            with torch.random.fork_rng(devices=[]), _DropoutForcedOn(torch_module_with_dropout(self.predictors[0])):
+            predictor = self.predictors[0]
+            # the torch module samples the masks: a predictor with a faster runtime (an ONNX graph) must not use it here
+            torch_forward = getattr(predictor, "torch_forward", contextlib.nullcontext)
+            with torch.random.fork_rng(devices=[]), _DropoutForcedOn(torch_module_with_dropout(predictor)), torch_forward():
                 torch.manual_seed(draw_seed)  # inside fork_rng: the process's own torch stream is left as it was
-                return np.stack([self.predictors[0](tiles) for _ in range(self.mc_dropout_samples)])
+                return np.stack([predictor(tiles) for _ in range(self.mc_dropout_samples)])
         return self.predictors[0](tiles)[None]
 
     def _write_tile(self, observed: np.ndarray, origin: tuple[int, int], samples: np.ndarray, mean: np.ndarray, variance: np.ndarray) -> None:

@@ -45,7 +45,7 @@ import os
 import tempfile
 import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 import torch
@@ -187,7 +187,8 @@ class TorchPredictor(Predictor):
     before the sigmoid: > 1 softens over-confident outputs, < 1 sharpens them.
     ``onnx_graph`` (a logits graph of this same network, see :func:`export_checkpoint_onnx`) runs the
     forward pass with ONNX Runtime instead, for windows of the exported size on the CPU; ``runtime``
-    then says ``"onnxruntime"``.
+    then says ``"onnxruntime"``. The graph is the network in eval mode: a caller that changes the torch
+    forward (MC dropout's forced-on dropout layers) runs it inside :meth:`torch_forward`.
     """
 
     def __init__(
@@ -218,6 +219,16 @@ class TorchPredictor(Predictor):
             _require_modules("TorchPredictor with an ONNX graph", "onnxruntime")
             onnx_graph = _OnnxLogits(Path(onnx_graph))
         self._onnx = onnx_graph
+        self._torch_forced = False
+
+    @contextlib.contextmanager
+    def torch_forward(self) -> Iterator[None]:
+        """Inside the block every forward pass runs the torch module (hooks, train-mode layers and all), never the graph."""
+        previous, self._torch_forced = self._torch_forced, True
+        try:
+            yield
+        finally:
+            self._torch_forced = previous
 
     @property
     def runtime(self) -> str:
@@ -271,7 +282,7 @@ class TorchPredictor(Predictor):
         with torch.inference_mode():
             for start in range(0, batch.shape[0], self.batch_size):
                 chunk = batch[start : start + self.batch_size]
-                if self._onnx is not None and self._onnx.accepts(chunk):
+                if self._onnx is not None and not self._torch_forced and self._onnx.accepts(chunk):
                     logits = torch.from_numpy(self._onnx(chunk))[:, 0]
                 else:
                     x = torch.from_numpy(chunk).to(self.device)
