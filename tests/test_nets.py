@@ -429,9 +429,11 @@ def test_a_checkpoints_logits_graph_runs_its_forward_pass_with_onnx_runtime_and_
     assert checkpoint_files(str(checkpoint)) == [checkpoint, graph]
 
     save_checkpoint(checkpoint, _trained_state(SenseExpoNet()))  # retrained at the same path: the graph is stale
-    assert TorchPredictor.from_checkpoint(checkpoint).runtime == "torch"
-    assert checkpoint_files(str(checkpoint)) == [checkpoint]
-    with pytest.raises(PredictorError, match=r"runtime 'onnxruntime'.*net\.onnx exported from this checkpoint"):
+    with pytest.warns(UserWarning, match=r"net\.onnx was not exported from checkpoint .*net\.pt.*re-export"):
+        assert TorchPredictor.from_checkpoint(checkpoint).runtime == "torch"
+    with pytest.warns(UserWarning, match="was not exported from checkpoint"):
+        assert checkpoint_files(str(checkpoint)) == [checkpoint]
+    with pytest.warns(UserWarning), pytest.raises(PredictorError, match=r"runtime 'onnxruntime'.*net\.onnx exported from this checkpoint"):
         TorchPredictor.from_checkpoint(checkpoint, runtime="onnxruntime")
     with pytest.raises(ConfigError, match="predictor runtime 'fast'.*auto, torch, onnxruntime"):
         TorchPredictor.from_checkpoint(checkpoint, runtime="fast")

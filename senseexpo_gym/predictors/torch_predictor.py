@@ -132,7 +132,11 @@ def onnx_runtime_graph(checkpoint: str | Path) -> Path | None:
         return None
     stat = graph.stat()
     recorded = _graph_checkpoint_sha256(str(graph.resolve()), stat.st_size, stat.st_mtime_ns)
-    return graph if recorded is not None and recorded == content_sha256(checkpoint) else None
+    if recorded is not None and recorded == content_sha256(checkpoint):
+        return graph
+    warnings.warn(f"ONNX graph {graph} was not exported from checkpoint {checkpoint} (its recorded SHA-256 differs, or it cannot "
+                  f"be read): torch runs the checkpoint; re-export the graph with export_checkpoint_onnx", stacklevel=2)
+    return None
 
 
 class _OnnxLogits:
