@@ -114,6 +114,7 @@ class ExplorationMetrics:
         self._state = np.zeros(self.shape, np.uint8)  # bit k: the cell counts in self._counts[k]
         # C∩O, C∩K, C∩K∩right, R∩K, R∩K∩right, R∩P, R∩P∩G
         self._counts = np.zeros(7, np.int64)
+        self._snapshot: tuple[bytes, MetricsSnapshot] | None = None  # (the counters it was computed from, the snapshot)
         self._thresholds = np.array([PRED_FREE_BELOW, PRED_OBSTACLE_ABOVE, OCCUPIED_IOU_THRESHOLD], np.float32)
 
     def reset(self, observed: np.ndarray, predicted: np.ndarray) -> None:
@@ -169,9 +170,12 @@ class ExplorationMetrics:
         )
 
     def snapshot(self) -> MetricsSnapshot:
-        """The current measures."""
+        """The current measures (computed once per change of the counters: the env reads them twice a step)."""
+        key = self._counts.tobytes()
+        if self._snapshot is not None and self._snapshot[0] == key:
+            return self._snapshot[1]
         c = self.counts()
-        return MetricsSnapshot(
+        snapshot = MetricsSnapshot(
             coverage=_ratio(c.observed_cells, c.coverage_cells),
             map_coverage=_ratio(c.certain_cells, c.coverage_cells),
             map_accuracy=_ratio(c.correct_cells, c.certain_cells),
@@ -179,6 +183,8 @@ class ExplorationMetrics:
             prediction_accuracy=_ratio(c.region_correct_cells, c.region_certain_cells),
             occupied_iou=_ratio(c.occupied_intersection_cells, c.occupied_union_cells),
         )
+        self._snapshot = (key, snapshot)
+        return snapshot
 
 
 def _ratio(numerator: int, denominator: int) -> float:

@@ -224,6 +224,7 @@ class TorchPredictor(Predictor):
             onnx_graph = _OnnxLogits(Path(onnx_graph))
         self._onnx = onnx_graph
         self._torch_forced = False
+        self._network_modules = tuple(self.model.modules())  # checked before each forward: eval() itself walks them all, 0.8 ms
 
     @contextlib.contextmanager
     def torch_forward(self) -> Iterator[None]:
@@ -281,7 +282,8 @@ class TorchPredictor(Predictor):
 
     def _run(self, windows: np.ndarray, probabilities: bool) -> np.ndarray:
         batch = as_window_batch(windows, self.model.in_channels, self.name)
-        self.model.eval()
+        if any(module.training for module in self._network_modules):
+            self.model.eval()
         outputs = []
         with torch.inference_mode():
             for start in range(0, batch.shape[0], self.batch_size):

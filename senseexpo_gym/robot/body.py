@@ -121,6 +121,7 @@ class RobotBody:
         self.safety_reverts = 0  # moves undone by the final clearance check (expected to stay 0)
         self._xy = np.zeros(2)
         self._heading_rad = 0.0
+        self._pose = Pose(0.0, 0.0, 0.0)  # _xy and _heading_rad as a Pose, rebuilt when they change (read ~9 times a step)
         self._placed = False
 
     # ------------------------------------------------------------------ state
@@ -128,7 +129,7 @@ class RobotBody:
     def pose(self) -> Pose:
         """The current pose (world metres, radians)."""
         self._require_placed()
-        return Pose(float(self._xy[0]), float(self._xy[1]), self._heading_rad)
+        return self._pose
 
     def clearance_m(self, x_m: float, y_m: float, max_distance_m: float = 1.0) -> float:
         """Distance from a world point to the nearest wall, capped at ``max_distance_m`` (negative never: walls are segments)."""
@@ -146,6 +147,7 @@ class RobotBody:
             )
         self._xy = np.array([pose.x_m, pose.y_m], dtype=float)
         self._heading_rad = float(pose.heading_rad)
+        self._pose = Pose(float(self._xy[0]), float(self._xy[1]), self._heading_rad)
         self._placed = True
         return self.pose
 
@@ -187,6 +189,7 @@ class RobotBody:
         last_direction = pieces[moving[-1]] if len(moving) else direction
         self._heading_rad = float(math.atan2(last_direction[1], last_direction[0]))
         self._xy = np.array(end, dtype=float)
+        self._pose = Pose(float(self._xy[0]), float(self._xy[1]), self._heading_rad)
         progress = distance_to_target - _length(target - self._xy)
         blocked = collided and progress < BLOCKED_PROGRESS_FRACTION * asked
         return MoveResult(self.pose, float(lengths.sum()), collided, blocked, np.asarray(trace, dtype=float))
