@@ -437,3 +437,6 @@ def test_a_checkpoints_logits_graph_runs_its_forward_pass_with_onnx_runtime_and_
         TorchPredictor.from_checkpoint(checkpoint, runtime="onnxruntime")
     with pytest.raises(ConfigError, match="predictor runtime 'fast'.*auto, torch, onnxruntime"):
         TorchPredictor.from_checkpoint(checkpoint, runtime="fast")
+    graph.write_bytes(b"not an onnx graph")  # unreadable: reported, and torch runs
+    with pytest.warns(UserWarning, match="cannot be read"):
+        assert TorchPredictor.from_checkpoint(checkpoint).runtime == "torch"

@@ -187,7 +187,7 @@ def threads_per_worker(workers: int, cpus: int | None = None) -> int:
 
 def limit_worker_threads(threads: int) -> None:
     """Pool-worker initializer: ``threads`` OpenMP / torch intra-op threads in this process (ONNX Runtime sessions built
-    later follow torch's count, see :class:`~senseexpo_gym.predictors.torch_predictor.OnnxRuntimePredictor`)."""
+    later follow torch's count, see :mod:`senseexpo_gym.predictors.torch_predictor`)."""
     os.environ["OMP_NUM_THREADS"] = str(threads)
     import torch
 

@@ -115,11 +115,9 @@ def checkpoint_onnx_path(checkpoint: str | Path) -> Path:
 @functools.lru_cache(maxsize=64)
 def _graph_checkpoint_sha256(onnx_path: str, size: int, mtime_ns: int) -> str | None:
     """The checkpoint SHA-256 recorded in an ONNX file's metadata (None when absent or unreadable); cached per file version."""
-    import onnxruntime
-
     try:
-        session = onnxruntime.InferenceSession(onnx_path, providers=["CPUExecutionProvider"])
-    except Exception:  # noqa: BLE001 - a corrupt graph is no graph: the predictor runs with torch
+        session = _cpu_session(Path(onnx_path), 1, False)
+    except PredictorError:  # a corrupt graph is no graph: the predictor runs with torch
         return None
     return session.get_modelmeta().custom_metadata_map.get(ONNX_CHECKPOINT_SHA256_KEY)
 
@@ -139,12 +137,32 @@ def onnx_runtime_graph(checkpoint: str | Path) -> Path | None:
     return None
 
 
+def _cpu_session(path: Path, num_threads: int | None, allow_spinning: bool | None) -> Any:
+    """An ONNX Runtime CPU session: ``num_threads`` intra-op threads (None: torch's count, one in the evaluation's pool
+    workers); idle threads spin when ``allow_spinning`` (None: unless ``OMP_WAIT_POLICY=PASSIVE``, as torch's OpenMP)."""
+    import onnxruntime
+
+    if num_threads is None:
+        num_threads = torch.get_num_threads()
+    elif isinstance(num_threads, bool) or not isinstance(num_threads, int) or num_threads < 1:
+        raise ConfigError(f"num_threads must be a positive int or None, got {num_threads!r}")
+    if allow_spinning is None:
+        allow_spinning = os.environ.get("OMP_WAIT_POLICY", "").strip().upper() != "PASSIVE"
+    options = onnxruntime.SessionOptions()
+    options.intra_op_num_threads = num_threads
+    options.inter_op_num_threads = 1
+    options.add_session_config_entry("session.intra_op.allow_spinning", "1" if allow_spinning else "0")
+    try:
+        return onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own Fail / InvalidGraph / InvalidProtobuf classes
+        raise PredictorError(f"ONNX file {path} cannot be loaded by ONNX Runtime: {exc}") from exc
+
+
 class _OnnxLogits:
     """An ONNX Runtime session over a logits graph: (N, C, S, S) float32 -> (N, 1, S, S) float32 logits.
 
-    Intra-op threads follow torch's count when the session is built (one in the evaluation's pool workers), and idle
-    threads spin unless ``OMP_WAIT_POLICY=PASSIVE`` asks OpenMP (torch) not to: with 2 threads spinning measured
-    17.7 vs 29.2 ms per SenseExpoNet-S window, but on cores shared with other busy processes it collapses as torch does.
+    Threads and spinning as :func:`_cpu_session` chooses by default: on 2 threads spinning measured 17.7 vs 29.2 ms per
+    SenseExpoNet-S window, but on cores shared with other busy processes it collapses as torch's OpenMP does.
     A forked child (whose copy of the session has lost its threads) and an unpickled copy build their own session.
     """
 
@@ -153,17 +171,7 @@ class _OnnxLogits:
         self._open()
 
     def _open(self) -> None:
-        import onnxruntime
-
-        options = onnxruntime.SessionOptions()
-        options.intra_op_num_threads = torch.get_num_threads()
-        options.inter_op_num_threads = 1
-        passive = os.environ.get("OMP_WAIT_POLICY", "").strip().upper() == "PASSIVE"
-        options.add_session_config_entry("session.intra_op.allow_spinning", "0" if passive else "1")
-        try:
-            self.session = onnxruntime.InferenceSession(str(self.path), options, providers=["CPUExecutionProvider"])
-        except Exception as exc:  # onnxruntime raises its own Fail / InvalidGraph / InvalidProtobuf classes
-            raise PredictorError(f"ONNX file {self.path} cannot be loaded by ONNX Runtime: {exc}") from exc
+        self.session = _cpu_session(self.path, None, None)
         (self.input,) = self.session.get_inputs()
         self.window_shape = tuple(self.input.shape[1:])
         self._pid = os.getpid()
@@ -399,27 +407,18 @@ def export_checkpoint_onnx(checkpoint: str | Path, window_cells: int = 256) -> P
 
 
 class OnnxRuntimePredictor(Predictor):
-    """A :class:`Predictor` running an ONNX file from :func:`export_onnx` with ONNX Runtime on CPU."""
+    """A :class:`Predictor` running an ONNX file from :func:`export_onnx` with ONNX Runtime on CPU.
 
-    def __init__(self, path: str | Path, name: str | None = None, num_threads: int | None = None, allow_spinning: bool = True) -> None:
+    ``num_threads`` intra-op threads (None: torch's count); idle threads spin when ``allow_spinning``
+    (None: unless ``OMP_WAIT_POLICY=PASSIVE``; sleeping is better when other processes share the cores).
+    """
+
+    def __init__(self, path: str | Path, name: str | None = None, num_threads: int | None = None, allow_spinning: bool | None = None) -> None:
         _require_modules("OnnxRuntimePredictor", "onnxruntime")
-        import onnxruntime
-
         path = Path(path)
         if not path.is_file():
             raise MapNotFoundError(f"ONNX file {path} does not exist")
-        options = onnxruntime.SessionOptions()
-        if num_threads is not None:
-            if not isinstance(num_threads, int) or num_threads < 1:
-                raise ConfigError(f"num_threads must be a positive int or None, got {num_threads!r}")
-            options.intra_op_num_threads = num_threads
-            options.inter_op_num_threads = 1
-        if not allow_spinning:  # idle threads sleep instead of spinning: better when other processes share the cores
-            options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        try:
-            self.session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
-        except Exception as exc:  # onnxruntime raises its own Fail / InvalidGraph / InvalidProtobuf classes
-            raise PredictorError(f"ONNX file {path} cannot be loaded by ONNX Runtime: {exc}") from exc
+        self.session = _cpu_session(path, num_threads, allow_spinning)
         inputs = self.session.get_inputs()
         if len(inputs) != 1 or len(inputs[0].shape) != 4:
             raise PredictorError(f"ONNX file {path} is not a window predictor: expected one (N, C, S, S) input, got {[(i.name, i.shape) for i in inputs]}")
