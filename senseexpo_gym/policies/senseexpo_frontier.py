@@ -231,7 +231,7 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
         found = self._dbscan_clusters(points, view.resolution_m, min_samples)
         if found is None:
             return _no_clusters()
-        members, centroids_rc, counts = found
+        members, centroids_rc, counts, _, _ = found
         res = view.resolution_m
         # Centroid of cell indices -> world metres of that continuous position's centre.
         centre_x, centre_y = view.cell_centre_m(centroids_rc[:, 0], centroids_rc[:, 1])
@@ -255,9 +255,8 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
         found = self._dbscan_clusters(points, view.resolution_m, min_samples)
         if found is None:
             return _no_clusters()
-        members, centroids_rc, counts = found
-        bounds = np.concatenate(([0], np.cumsum([len(m) for m in members]))).astype(np.int64)
-        goal_cells = snap_goal_cells(centroids_rc, np.concatenate(members), bounds, allowed, standable)
+        members, centroids_rc, counts, grouped_cells, bounds = found
+        goal_cells = snap_goal_cells(centroids_rc, grouped_cells, bounds, allowed, standable)
         not_costed = np.full(len(members), np.inf)
         return FrontierClusters(members, centroids_rc, counts * view.resolution_m**2, not_costed, -not_costed,
                                 self.gains_m2(view, members), goal_cells)
@@ -425,7 +424,8 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
 
     # ------------------------------------------------------------------ helpers
     def _dbscan_clusters(self, points: np.ndarray, resolution_m: float, min_samples: int):
-        """(members, centroids_rc, counts) of the DBSCAN clusters of a point mask (noise dropped), or None."""
+        """(members, centroids_rc, counts, grouped cells, bounds) of the DBSCAN clusters of a point mask (noise dropped),
+        or None; cluster ``k``'s members are ``grouped_cells[bounds[k]:bounds[k + 1]]``."""
         cells = mask_cells_rc(points)
         if cells.shape[0] == 0:
             return None
@@ -439,8 +439,9 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
         centroids_rc = np.stack((np.bincount(labels, cells[:, 0], count), np.bincount(labels, cells[:, 1], count)), axis=1) / counts[:, None]
         order = np.argsort(labels, kind="stable")
         bounds = np.searchsorted(labels[order], np.arange(count + 1))
-        members = [cells[order[bounds[k] : bounds[k + 1]]] for k in range(count)]
-        return members, centroids_rc, counts
+        grouped = cells[order]
+        members = [grouped[bounds[k] : bounds[k + 1]] for k in range(count)]
+        return members, centroids_rc, counts, grouped, bounds.astype(np.int64)
 
     def _free_region(self, observed: np.ndarray, predicted: np.ndarray) -> np.ndarray:
         if self.config.free_region == "predicted":
