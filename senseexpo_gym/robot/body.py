@@ -119,9 +119,7 @@ class RobotBody:
         self.space.add(*[pymunk.Segment(static, (x0, y0), (x1, y1), 0.0) for x0, y0, x1, y1 in segments.tolist()])
         self.shape_count = len(segments)
         self.safety_reverts = 0  # moves undone by the final clearance check (expected to stay 0)
-        self._xy = np.zeros(2)
-        self._heading_rad = 0.0
-        self._pose = Pose(0.0, 0.0, 0.0)  # _xy and _heading_rad as a Pose, rebuilt when they change (read ~9 times a step)
+        self._set_state(np.zeros(2), 0.0)
         self._placed = False
 
     # ------------------------------------------------------------------ state
@@ -130,6 +128,12 @@ class RobotBody:
         """The current pose (world metres, radians)."""
         self._require_placed()
         return self._pose
+
+    def _set_state(self, xy: np.ndarray, heading_rad: float) -> None:
+        """The one place position and heading change, so the Pose read ~9 times a step is built once."""
+        self._xy = xy
+        self._heading_rad = heading_rad
+        self._pose = Pose(float(xy[0]), float(xy[1]), heading_rad)
 
     def clearance_m(self, x_m: float, y_m: float, max_distance_m: float = 1.0) -> float:
         """Distance from a world point to the nearest wall, capped at ``max_distance_m`` (negative never: walls are segments)."""
@@ -145,9 +149,7 @@ class RobotBody:
                 f"map {self.grid.name!r}: start pose ({pose.x_m:.3f} m, {pose.y_m:.3f} m) has {clearance:.3f} m "
                 f"clearance to the nearest wall, the robot's radius is {self._radius_m:.3f} m"
             )
-        self._xy = np.array([pose.x_m, pose.y_m], dtype=float)
-        self._heading_rad = float(pose.heading_rad)
-        self._pose = Pose(float(self._xy[0]), float(self._xy[1]), self._heading_rad)
+        self._set_state(np.array([pose.x_m, pose.y_m], dtype=float), float(pose.heading_rad))
         self._placed = True
         return self.pose
 
@@ -187,9 +189,7 @@ class RobotBody:
         lengths = np.hypot(pieces[:, 0], pieces[:, 1]) if len(pieces) else np.zeros(0)
         moving = np.nonzero(lengths > 0)[0]
         last_direction = pieces[moving[-1]] if len(moving) else direction
-        self._heading_rad = float(math.atan2(last_direction[1], last_direction[0]))
-        self._xy = np.array(end, dtype=float)
-        self._pose = Pose(float(self._xy[0]), float(self._xy[1]), self._heading_rad)
+        self._set_state(np.array(end, dtype=float), float(math.atan2(last_direction[1], last_direction[0])))
         progress = distance_to_target - _length(target - self._xy)
         blocked = collided and progress < BLOCKED_PROGRESS_FRACTION * asked
         return MoveResult(self.pose, float(lengths.sum()), collided, blocked, np.asarray(trace, dtype=float))
