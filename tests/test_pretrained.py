@@ -120,8 +120,8 @@ def test_the_shipped_senseexpo_graphs_run_their_checkpoints_with_onnx_runtime(kt
         assert onnx_runtime_graph(path) == checkpoint_onnx_path(path)  # the graph records this checkpoint's hash
         fast, eager = make_predictor(name)(windows), TorchPredictor.from_checkpoint(path, runtime="torch")(windows)
         np.testing.assert_allclose(fast, eager, atol=1e-4)
-        # the planner's bands (free < 0.1, occupied > 0.9) agree on all but a handful of the 3.1M cells
+        # the planner's bands (free < 0.1, occupied > 0.9) agree on all but a handful of the 3.1M cells (0 measured here)
         for threshold in (0.1, 0.9):
-            assert np.count_nonzero((fast < threshold) != (eager < threshold)) <= 20, (name, threshold)
+            assert np.count_nonzero((fast < threshold) != (eager < threshold)) <= 5, (name, threshold)
     calibrated = make_predictor("senseexpo-s-calibrated")
     assert calibrated.runtime == "onnxruntime" and calibrated.temperature == pytest.approx(3.782)
