@@ -177,6 +177,11 @@ def test_bad_inputs_raise_library_errors(floors):
     body.reset(Pose(*free_cells_with_clearance(grid, 0.5)[0]))
     with pytest.raises(ActionError, match="finite"):
         body.move_toward((math.nan, 0.0), 0.3)
+    for bad_target in ("ab", (1.0, 2.0, 3.0), np.zeros(3), None, ("x", 1.0)):
+        with pytest.raises(ActionError, match="two finite world coordinates"):
+            body.move_toward(bad_target, 0.3)
+    move = body.move_toward(np.array([[body.pose.x_m + 0.1, body.pose.y_m]]), 0.3)  # any array of two numbers
+    assert move.trace_xy_m.shape == (2, 2) and move.distance_m == pytest.approx(0.1)
     with pytest.raises(ActionError, match="max_distance_m"):
         body.move_toward((0.0, 0.0), -1.0)
 

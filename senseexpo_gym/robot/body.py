@@ -119,7 +119,7 @@ class RobotBody:
         self.space.add(*[pymunk.Segment(static, (x0, y0), (x1, y1), 0.0) for x0, y0, x1, y1 in segments.tolist()])
         self.shape_count = len(segments)
         self.safety_reverts = 0  # moves undone by the final clearance check (expected to stay 0)
-        self._set_state(np.zeros(2), 0.0)
+        self._set_state(0.0, 0.0, 0.0)
         self._placed = False
 
     # ------------------------------------------------------------------ state
@@ -129,11 +129,9 @@ class RobotBody:
         self._require_placed()
         return self._pose
 
-    def _set_state(self, xy: np.ndarray, heading_rad: float) -> None:
+    def _set_state(self, x_m: float, y_m: float, heading_rad: float) -> None:
         """The one place position and heading change, so the Pose read ~9 times a step is built once."""
-        self._xy = xy
-        self._heading_rad = heading_rad
-        self._pose = Pose(float(xy[0]), float(xy[1]), heading_rad)
+        self._pose = Pose(float(x_m), float(y_m), float(heading_rad))
 
     def clearance_m(self, x_m: float, y_m: float, max_distance_m: float = 1.0) -> float:
         """Distance from a world point to the nearest wall, capped at ``max_distance_m`` (negative never: walls are segments)."""
@@ -149,72 +147,82 @@ class RobotBody:
                 f"map {self.grid.name!r}: start pose ({pose.x_m:.3f} m, {pose.y_m:.3f} m) has {clearance:.3f} m "
                 f"clearance to the nearest wall, the robot's radius is {self._radius_m:.3f} m"
             )
-        self._set_state(np.array([pose.x_m, pose.y_m], dtype=float), float(pose.heading_rad))
+        self._set_state(pose.x_m, pose.y_m, pose.heading_rad)
         self._placed = True
         return self.pose
 
     # ------------------------------------------------------------------ motion
     def move_toward(self, target_xy_m: tuple[float, float] | np.ndarray, max_distance_m: float) -> MoveResult:
-        """Drive straight toward a world point for at most ``max_distance_m``, stopping (and sliding) at walls."""
+        """Drive straight toward a world point for at most ``max_distance_m``, stopping (and sliding) at walls.
+
+        Written in scalar arithmetic (a move is two coordinates: numpy's per-call overhead cost more than
+        the arithmetic); the slide after a contact, which is rare, works on small arrays.
+        """
         self._require_placed()
-        target = np.asarray(target_xy_m, dtype=float).reshape(-1)
-        if target.shape != (2,) or not np.all(np.isfinite(target)):
-            raise ActionError(f"move target must be two finite world coordinates (x_m, y_m), got {target_xy_m!r}")
+        target_x, target_y = _finite_point(target_xy_m)
         if not (math.isfinite(max_distance_m) and max_distance_m >= 0):
             raise ActionError(f"max_distance_m must be a finite number >= 0, got {max_distance_m!r}")
-        start = self._xy
-        offset = target - start
-        distance_to_target = float(math.hypot(offset[0], offset[1]))
+        start_x, start_y = self._pose.x_m, self._pose.y_m
+        offset_x, offset_y = target_x - start_x, target_y - start_y
+        distance_to_target = math.hypot(offset_x, offset_y)
         asked = min(distance_to_target, float(max_distance_m))
         if asked <= 0.0:
-            return MoveResult(self.pose, 0.0, False, False, start[None, :].copy())
-        direction = offset / distance_to_target
-        reaches_target = asked == distance_to_target
-        end, contact = self._sweep(start, direction, asked, target if reaches_target else None)
+            return MoveResult(self.pose, 0.0, False, False, np.array([[start_x, start_y]]))
+        direction_x, direction_y = offset_x / distance_to_target, offset_y / distance_to_target
+        exact_end = (target_x, target_y) if asked == distance_to_target else None
+        end_x, end_y, contact = self._sweep(start_x, start_y, direction_x, direction_y, asked, exact_end)
         collided = contact is not None
-        trace = [start, end]
+        trace = [(start_x, start_y), (end_x, end_y)]
         if contact is not None and self.slide:
-            trace.extend(self._slide(end, direction, asked - _length(end - start), contact))
-        end = trace[-1]
-        if len(trace) > 2 and not self._is_clear(end):
+            start, end, direction = np.array(trace[0]), np.array(trace[1]), np.array([direction_x, direction_y])
+            trace.extend(tuple(point) for point in self._slide(end, direction, asked - _length(end - start), contact))
+        end_x, end_y = trace[-1]
+        if len(trace) > 2 and not self._is_clear(end_x, end_y):
             # Defensive: a slide that somehow ended too close to a wall is dropped (never observed).
             self.safety_reverts += 1
             trace = trace[:2]
-            end = trace[-1]
-        if not self._is_clear(end):
+            end_x, end_y = trace[-1]
+        if not self._is_clear(end_x, end_y):
             # Defensive: the sweep's end failed the final clearance check; stay put, as if blocked.
             self.safety_reverts += 1
-            trace, end, collided = [start], start, True
-        pieces = np.diff(np.asarray(trace), axis=0)
-        lengths = np.hypot(pieces[:, 0], pieces[:, 1]) if len(pieces) else np.zeros(0)
-        moving = np.nonzero(lengths > 0)[0]
-        last_direction = pieces[moving[-1]] if len(moving) else direction
-        self._set_state(np.array(end, dtype=float), float(math.atan2(last_direction[1], last_direction[0])))
-        progress = distance_to_target - _length(target - self._xy)
+            trace, collided = [(start_x, start_y)], True
+            end_x, end_y = start_x, start_y
+        distance_m = 0.0
+        heading_x, heading_y = direction_x, direction_y  # the target's direction when the robot did not move
+        for (x0, y0), (x1, y1) in zip(trace, trace[1:]):
+            piece_m = float(np.hypot(x1 - x0, y1 - y0))  # numpy's hypot, as the recorded distances always were
+            distance_m += piece_m
+            if piece_m > 0:
+                heading_x, heading_y = x1 - x0, y1 - y0
+        self._set_state(end_x, end_y, math.atan2(heading_y, heading_x))
+        progress = distance_to_target - math.hypot(target_x - end_x, target_y - end_y)
         blocked = collided and progress < BLOCKED_PROGRESS_FRACTION * asked
-        return MoveResult(self.pose, float(lengths.sum()), collided, blocked, np.asarray(trace, dtype=float))
+        return MoveResult(self.pose, distance_m, collided, blocked, np.array(trace, dtype=float))
 
     def _sweep(
-        self, start: np.ndarray, direction: np.ndarray, length: float, exact_end: np.ndarray | None = None
-    ) -> tuple[np.ndarray, pymunk.Shape | None]:
-        """Sweep the disk along ``direction`` for ``length``; return the last safe point and the wall touched (None if free)."""
-        end = start + direction * length if exact_end is None else exact_end
+        self, x_m: float, y_m: float, direction_x: float, direction_y: float, length_m: float,
+        exact_end: tuple[float, float] | None = None,
+    ) -> tuple[float, float, pymunk.Shape | None]:
+        """Sweep the disk from (x_m, y_m) along the direction for ``length_m`` (to ``exact_end`` when given);
+        return the last safe point and the wall touched (None if free)."""
+        end_x, end_y = (x_m + direction_x * length_m, y_m + direction_y * length_m) if exact_end is None else exact_end
         first_alpha = 1.0
         contact = None
-        p = (float(start[0]), float(start[1]))
-        for hit in self.space.segment_query(p, (float(end[0]), float(end[1])), self._query_radius_m, self._filter):
+        start = (float(x_m), float(y_m))
+        for hit in self.space.segment_query(start, (float(end_x), float(end_y)), self._query_radius_m, self._filter):
             if hit.alpha > 0.0:
                 if hit.alpha < first_alpha:
                     first_alpha, contact = hit.alpha, hit.shape
                 continue
             # Already within the skin of this wall: a segment is convex, so the distance to it
             # along a straight line never decreases once it does not decrease at the start.
-            gradient = hit.shape.point_query(p).gradient
-            if direction[0] * gradient.x + direction[1] * gradient.y < 0.0:
+            gradient = hit.shape.point_query(start).gradient
+            if direction_x * gradient.x + direction_y * gradient.y < 0.0:
                 first_alpha, contact = 0.0, hit.shape
         if contact is None:
-            return np.array(end, dtype=float), None
-        return start + direction * (length * first_alpha), contact
+            return float(end_x), float(end_y), None
+        along_m = length_m * first_alpha
+        return float(x_m + direction_x * along_m), float(y_m + direction_y * along_m), contact
 
     def _slide(self, at: np.ndarray, direction: np.ndarray, remaining_m: float, wall: pymunk.Shape) -> list[np.ndarray]:
         """Use what is left of the move to slide along the wall touched; returns the extra trace points (maybe none)."""
@@ -231,11 +239,12 @@ class RobotBody:
             return []
         slide_direction = tangent / slide_m + _SLIDE_OUTWARD * normal
         slide_direction /= _length(slide_direction)
-        end, _ = self._sweep(at, slide_direction, slide_m)
+        end_x, end_y, _ = self._sweep(at[0], at[1], slide_direction[0], slide_direction[1], slide_m)
+        end = np.array([end_x, end_y])
         return [end] if _length(end - at) > 0 else []
 
-    def _is_clear(self, xy: np.ndarray) -> bool:
-        return self.clearance_m(xy[0], xy[1], self._radius_m) >= self._radius_m
+    def _is_clear(self, x_m: float, y_m: float) -> bool:
+        return self.clearance_m(x_m, y_m, self._radius_m) >= self._radius_m
 
     def _require_placed(self) -> None:
         if not self._placed:
@@ -244,3 +253,16 @@ class RobotBody:
 
 def _length(v: np.ndarray) -> float:
     return float(math.hypot(v[0], v[1]))
+
+
+def _finite_point(value: object) -> tuple[float, float]:
+    """(x, y) floats of a move target (a pair, or any array of two numbers); ActionError for anything else."""
+    try:
+        flat = value.reshape(-1) if isinstance(value, np.ndarray) else value
+        if len(flat) == 2:  # type: ignore[arg-type]
+            x, y = float(flat[0]), float(flat[1])  # type: ignore[index]
+            if math.isfinite(x) and math.isfinite(y):
+                return x, y
+    except (TypeError, ValueError):
+        pass
+    raise ActionError(f"move target must be two finite world coordinates (x_m, y_m), got {value!r}")
