@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import cv2
+import numba
 import numpy as np
 
 from senseexpo_gym.errors import ConfigError
@@ -59,8 +60,21 @@ class SmoothingPredictor(Predictor):
             free = np.ascontiguousarray(window[FREE_CHANNEL], dtype=np.float32)
             obstacle = np.ascontiguousarray(window[OBSTACLE_CHANNEL], dtype=np.float32)
             vote = cv2.GaussianBlur(obstacle - free, (0, 0), self.sigma_cells, borderType=cv2.BORDER_CONSTANT)
-            p = np.clip(0.5 + self.gain * vote, 0.02, 0.98)
-            p[free > 0.5] = 0.0
-            p[obstacle > 0.5] = 1.0
-            out[i] = p
+            _vote_to_probability(vote, free, obstacle, self.gain, out[i])
         return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _vote_to_probability(vote, free, obstacle, gain, out):
+    """``out = clip(0.5 + gain * vote, 0.02, 0.98)`` in float32, then 0 on observed free and 1 on obstacle cells: one pass
+    where numpy took seven (the arithmetic is numpy's float32 arithmetic, so the values are the same to the bit)."""
+    g = np.float32(gain)
+    half, low, high = np.float32(0.5), np.float32(0.02), np.float32(0.98)
+    for r in range(vote.shape[0]):
+        for c in range(vote.shape[1]):
+            if obstacle[r, c] > 0.5:
+                out[r, c] = 1.0
+            elif free[r, c] > 0.5:
+                out[r, c] = 0.0
+            else:
+                out[r, c] = min(max(half + g * vote[r, c], low), high)
