@@ -440,3 +440,40 @@ def test_a_checkpoints_logits_graph_runs_its_forward_pass_with_onnx_runtime_and_
     graph.write_bytes(b"not an onnx graph")  # unreadable: reported, and torch runs
     with pytest.warns(UserWarning, match="cannot be read"):
         assert TorchPredictor.from_checkpoint(checkpoint).runtime == "torch"
+
+
+@pytest.mark.parametrize("make_model", [
+    lambda: SenseExpoNet(SenseExpoNetConfig.for_size("S")),
+    lambda: SenseExpoNet(SenseExpoNetConfig.for_size("S", use_transformer=False, use_ffc=False)),
+    lambda: UNet(UNetConfig.for_size("S", dropout_p=0.3)),
+    lambda: LamaGenerator(LamaConfig.for_size("S")),  # shares nothing: the default split
+], ids=["senseexpo", "senseexpo-unet-only", "unet-dropout", "lama"])
+def test_dropout_passes_share_the_deterministic_part_and_equal_repeated_calls_bit_for_bit(make_model):
+    """MC dropout's passes (dropout forced on, one seed): predict_samples computes the part before the dropout layers
+    once per chunk and still gives exactly what repeated calls give, in torch's draw order across several chunks."""
+    from senseexpo_gym.predictors.global_prediction import _DropoutForcedOn
+
+    torch.manual_seed(0)
+    model = make_model()
+    predictor = TorchPredictor(model, batch_size=2)  # 5 windows: 3 chunks a pass
+    rng = np.random.default_rng(1)
+    codes = rng.integers(0, 3, size=(5, 64, 64))
+    codes[:, :, 40:] = 1
+    windows = np.stack([codes == k for k in range(3)], axis=1).astype(np.float32)
+    calls = []
+    original = model.deterministic_features
+    model.deterministic_features = lambda x: calls.append(x.shape[0]) or original(x)
+    with _DropoutForcedOn(model):
+        torch.manual_seed(42)
+        repeated = np.stack([predictor(windows) for _ in range(3)])
+        torch.manual_seed(42)
+        calls.clear()
+        shared = predictor.predict_samples(windows, 3)
+    assert shared.dtype == np.float32 and shared.shape == (3, 5, 64, 64)
+    np.testing.assert_array_equal(shared, repeated)
+    assert calls == [2, 2, 1]  # the shared part once per chunk, not once per pass
+    has_dropout = any(isinstance(m, torch.nn.Dropout) and m.p > 0 for m in model.modules())
+    assert has_dropout == (not np.array_equal(shared[0], shared[1]))  # the passes differ exactly when dropout samples
+    np.testing.assert_array_equal(predictor.predict_samples(windows, 2)[1], predictor(windows))  # outside: plain passes
+    with pytest.raises(ConfigError, match="positive int"):
+        predictor.predict_samples(windows, 0)

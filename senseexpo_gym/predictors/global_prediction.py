@@ -200,8 +200,12 @@ class GlobalPredictionService:
             predictor = self.predictors[0]
             # the torch module samples the masks: a predictor with a faster runtime (an ONNX graph) must not use it here
             torch_forward = getattr(predictor, "torch_forward", contextlib.nullcontext)
+            # a TorchPredictor computes the part of the network before the dropout layers once for all the passes
+            predict_samples = getattr(predictor, "predict_samples", None)
             with torch.random.fork_rng(devices=[]), _DropoutForcedOn(torch_module_with_dropout(predictor)), torch_forward():
                 torch.manual_seed(draw_seed)  # inside fork_rng: the process's own torch stream is left as it was
+                if predict_samples is not None:
+                    return predict_samples(tiles, self.mc_dropout_samples)
                 return np.stack([predictor(tiles) for _ in range(self.mc_dropout_samples)])
         return self.predictors[0](tiles)[None]
 

@@ -53,7 +53,7 @@ from torch import nn
 
 from senseexpo_gym.atomic import atomic_write_bytes, content_sha256
 from senseexpo_gym.errors import ConfigError, MapNotFoundError, PredictorError
-from senseexpo_gym.predictors.base import Predictor
+from senseexpo_gym.predictors.base import Predictor, check_prediction
 from senseexpo_gym.predictors.checkpoint import checkpoint_temperature, load_checkpoint
 from senseexpo_gym.predictors.nets import OccupancyNet
 
@@ -288,25 +288,60 @@ class TorchPredictor(Predictor):
         """(N, 3, S, S) float32 binary windows -> (N, S, S) float32 occupancy probabilities ``sigmoid(logits / temperature)``."""
         return self._run(windows, probabilities=True)
 
+    def predict_samples(self, windows: np.ndarray, samples: int) -> np.ndarray:
+        """``samples`` torch forward passes of the windows -> (samples, N, S, S) float32 probabilities, each checked as
+        :meth:`__call__` checks one, and the same as ``samples`` calls would give (torch's random draws in the same order).
+
+        The passes differ only where dropout layers sample (MC dropout forces them on), so the network's
+        :meth:`~OccupancyNet.deterministic_features` is computed once, not once per pass: for SenseExpoNet-S it is
+        a third of the forward time. Always the torch module, never the ONNX graph (which has no dropout).
+        """
+        batch = as_window_batch(windows, self.model.in_channels, self.name)
+        if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+            raise ConfigError(f"predict_samples needs a positive int number of samples, got {samples!r}")
+        self._eval()
+        with torch.inference_mode():
+            features = [self.model.deterministic_features(self._tensor(chunk)) for chunk in self._chunks(batch)]
+            passes = [self._output([self._head(self.model.logits_from_features(f), True) for f in features])
+                      for _ in range(samples)]
+        return np.stack([check_prediction(p, batch, self.name) for p in passes])
+
     def _run(self, windows: np.ndarray, probabilities: bool) -> np.ndarray:
         batch = as_window_batch(windows, self.model.in_channels, self.name)
-        if any(module.training for module in self._network_modules):
-            self.model.eval()
+        self._eval()
         outputs = []
         with torch.inference_mode():
-            for start in range(0, batch.shape[0], self.batch_size):
-                chunk = batch[start : start + self.batch_size]
+            for chunk in self._chunks(batch):
                 if self._onnx is not None and not self._torch_forced and self._onnx.accepts(chunk):
-                    logits = torch.from_numpy(self._onnx(chunk))[:, 0]
+                    logits = torch.from_numpy(self._onnx(chunk))
                 else:
-                    x = torch.from_numpy(chunk).to(self.device)
-                    if self.channels_last:
-                        x = x.contiguous(memory_format=torch.channels_last)
-                    logits = self.model(x)[:, 0].float()
-                if probabilities:
-                    logits = torch.sigmoid(logits if self.temperature == 1.0 else logits / self.temperature)
-                outputs.append(logits.cpu().numpy())
-        return np.ascontiguousarray(np.concatenate(outputs, axis=0), dtype=np.float32)
+                    logits = self.model(self._tensor(chunk))
+                outputs.append(self._head(logits, probabilities))
+        return self._output(outputs)
+
+    def _eval(self) -> None:
+        if any(module.training for module in self._network_modules):
+            self.model.eval()
+
+    def _chunks(self, batch: np.ndarray) -> Iterator[np.ndarray]:
+        """The batch in forward-pass chunks of ``batch_size`` windows."""
+        for start in range(0, batch.shape[0], self.batch_size):
+            yield batch[start : start + self.batch_size]
+
+    def _tensor(self, chunk: np.ndarray) -> torch.Tensor:
+        x = torch.from_numpy(chunk).to(self.device)
+        return x.contiguous(memory_format=torch.channels_last) if self.channels_last else x
+
+    def _head(self, logits: torch.Tensor, probabilities: bool) -> torch.Tensor:
+        """(n, 1, S, S) logits -> (n, S, S) float32 logits or ``sigmoid(logits / temperature)``."""
+        logits = logits[:, 0].float()
+        if probabilities:
+            logits = torch.sigmoid(logits if self.temperature == 1.0 else logits / self.temperature)
+        return logits
+
+    @staticmethod
+    def _output(outputs: list[torch.Tensor]) -> np.ndarray:
+        return np.ascontiguousarray(np.concatenate([o.cpu().numpy() for o in outputs], axis=0), dtype=np.float32)
 
 
 class _ProbabilityGraph(nn.Module):

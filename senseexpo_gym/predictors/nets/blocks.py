@@ -148,7 +148,19 @@ class ConfiguredNet(nn.Module):
 
 
 class OccupancyNet(ConfiguredNet):
-    """Base of the map predictors: (N, 3, S, S) binary windows -> (N, 1, S, S) occupancy logits."""
+    """Base of the map predictors: (N, 3, S, S) binary windows -> (N, 1, S, S) occupancy logits.
+
+    ``forward(x) == logits_from_features(deterministic_features(x))``: a network whose dropout layers all lie in
+    the second part says so by overriding both, and MC-dropout passes then compute the first part once.
+    """
+
+    def deterministic_features(self, x: torch.Tensor) -> Any:
+        """The part of the forward pass before the first dropout layer (by default none: the input itself)."""
+        return x
+
+    def logits_from_features(self, features: Any) -> torch.Tensor:
+        """The rest of the forward pass, from :meth:`deterministic_features`' output."""
+        return self(features)
 
 
 def count_parameters(model: nn.Module, trainable_only: bool = False) -> int:

@@ -123,13 +123,20 @@ class SenseExpoNet(OccupancyNet):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Occupancy logits (N, 1, H, W) for windows (N, 3, H, W)."""
+        return self.logits_from_features(self.deterministic_features(x))
+
+    def deterministic_features(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """The encoder levels' features, the bottleneck widened by the global context last (dropout follows
+        decoder blocks only; the global branch has none)."""
         self.check_input(x)
         features = self.backbone.encode(x)
-        bottleneck = features[-1]
         context = self.global_context(x)
         if context is not None:
-            bottleneck = torch.cat([bottleneck, context], dim=1)
-        return self.backbone.decode(bottleneck, features[:-1])
+            features[-1] = torch.cat([features[-1], context], dim=1)
+        return features
+
+    def logits_from_features(self, features: list[torch.Tensor]) -> torch.Tensor:
+        return self.backbone.decode(features[-1], features[:-1])
 
     def global_context(self, x: torch.Tensor) -> torch.Tensor | None:
         """The global branch's (N, embed_dim, H / patch, W / patch) map (Transformer then FFC), or None when ablated."""

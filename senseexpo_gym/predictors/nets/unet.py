@@ -67,6 +67,12 @@ class UNet(OccupancyNet):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Occupancy logits (N, 1, H, W) for windows (N, 3, H, W)."""
+        return self.logits_from_features(self.deterministic_features(x))
+
+    def deterministic_features(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """Every encoder level's features (dropout follows decoder blocks only)."""
         self.check_input(x)
-        features = self.backbone.encode(x)
+        return self.backbone.encode(x)
+
+    def logits_from_features(self, features: list[torch.Tensor]) -> torch.Tensor:
         return self.backbone.decode(features[-1], features[:-1])
