@@ -23,6 +23,7 @@ touching the env.
 
 from __future__ import annotations
 
+import math
 from typing import Any, Callable
 
 import numpy as np
@@ -70,9 +71,10 @@ class NormalisedGoal(ActionType):
 
     def goal_xy_m(self, action: Any, frame: GridFrame) -> tuple[float, float]:
         a = _numeric_pair(action)
-        if np.any(np.abs(a) > 1.0 + ACTION_TOLERANCE):
+        x, y = float(a[0]), float(a[1])  # scalars: numpy's per-call overhead on two numbers cost more than the checks
+        if abs(x) > 1.0 + ACTION_TOLERANCE or abs(y) > 1.0 + ACTION_TOLERANCE:
             raise ActionError(f"action must lie in [-1, 1] (the map's extent), got {a.tolist()}")
-        return frame.world_from_normalised(np.clip(a, -1.0, 1.0))
+        return frame.world_from_normalised((min(max(x, -1.0), 1.0), min(max(y, -1.0), 1.0)))
 
     def action_for_cell(self, frame: GridFrame, row: float, col: float) -> np.ndarray:
         return frame.normalised_from_cell(row, col)
@@ -245,7 +247,7 @@ def _numeric_pair(action: Any) -> np.ndarray:
         raise ActionError(f"action must be a numeric array of shape (2,), got {action!r}") from exc
     if a.shape != (2,):
         raise ActionError(f"action must have shape (2,), got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not (math.isfinite(a[0]) and math.isfinite(a[1])):
         raise ActionError(f"action must be finite, got {a.tolist()}")
     return a
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 import pyastar2d
 
@@ -89,24 +90,17 @@ def smooth_path(
     count = len(path_rc)
     if count <= 2:
         return np.arange(count)
-    path_weights = weights[path_rc[:, 0], path_rc[:, 1]]
+    # The thresholds in the dtypes numpy would compare and add them in (a Python float takes the array's dtype).
+    min_clearance = float(np.result_type(clearance_cells, min_clearance_cells).type(min_clearance_cells))
+    tolerance = np.result_type(weights, weight_tolerance).type(weight_tolerance)
     kept = [0]
     anchor = 0
     while anchor < count - 1:
         last = min(anchor + max_shortcut_cells, count - 1)
         if last <= anchor + 1 or clearance_cells[path_rc[anchor, 0], path_rc[anchor, 1]] < min_clearance_cells:
             anchor += 1  # no shortcut can start on a cell without the shortcut clearance
-            kept.append(anchor)
-            continue
-        candidates = np.arange(anchor + 2, last + 1)
-        owner, rows, cols, first_sample, sample_counts = _line_samples(path_rc[anchor], path_rc[candidates])
-        clear = clearance_cells[rows, cols] >= min_clearance_cells
-        replaced_max = np.maximum.accumulate(path_weights[anchor : last + 1])[candidates - anchor] + weight_tolerance
-        cheap = weights[rows, cols] <= replaced_max[owner]
-        ok_per_sample = (clear & cheap).astype(np.int64)
-        ok = np.add.reduceat(ok_per_sample, first_sample) == sample_counts
-        good = np.nonzero(ok)[0]
-        anchor = int(candidates[good[-1]]) if len(good) else anchor + 1
+        else:
+            anchor = int(_furthest_shortcut(path_rc, anchor, last, weights, clearance_cells, min_clearance, tolerance))
         kept.append(anchor)
     return np.asarray(kept, dtype=np.int64)
 
@@ -143,6 +137,35 @@ def _line_samples(from_rc: np.ndarray, to_rc: np.ndarray) -> tuple[np.ndarray, .
     rows = points[:, 0].astype(np.int64)  # points are >= 0.5, so truncation = floor
     cols = points[:, 1].astype(np.int64)
     return owner, rows, cols, first_sample, sample_counts
+
+
+@numba.njit(cache=True, nogil=True)
+def _furthest_shortcut(path_rc, anchor, last, weights, clearance_cells, min_clearance, tolerance):
+    """The furthest path index in [anchor + 2, last] joined to ``anchor`` by a straight line whose samples (those of
+    :func:`_line_samples`) all keep ``min_clearance`` and cost at most ``tolerance`` above the dearest path cell
+    replaced; ``anchor + 1`` when none is. Tries the furthest first and stops at the first line that passes."""
+    dearest = np.empty(last - anchor + 1, dtype=weights.dtype)  # running maximum of the path's weights from the anchor
+    dearest[0] = weights[path_rc[anchor, 0], path_rc[anchor, 1]]
+    for k in range(1, last - anchor + 1):
+        dearest[k] = max(dearest[k - 1], weights[path_rc[anchor + k, 0], path_rc[anchor + k, 1]])
+    row0, col0 = path_rc[anchor, 0], path_rc[anchor, 1]
+    for j in range(last, anchor + 1, -1):
+        offset_r = float(path_rc[j, 0] - row0)
+        offset_c = float(path_rc[j, 1] - col0)
+        samples = int(np.ceil(np.hypot(offset_r, offset_c) / SHORTCUT_SAMPLE_SPACING_CELLS)) + 1
+        steps = max(samples - 1, 1)
+        limit = dearest[j - anchor] + tolerance
+        passes = True
+        for k in range(samples):
+            t = k / steps
+            r = int(row0 + 0.5 + offset_r * t)  # points are >= 0.5, so truncation = floor
+            c = int(col0 + 0.5 + offset_c * t)
+            if not (clearance_cells[r, c] >= min_clearance and weights[r, c] <= limit):
+                passes = False
+                break
+        if passes:
+            return j
+    return anchor + 1
 
 
 def _with_start_escape(
