@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from senseexpo_gym.core.grid import OCCUPIED, UNKNOWN, CellWindow
@@ -184,25 +185,50 @@ class InflatedCostMap:
         return CellWindow(max(r0 - margin, 0), min(r1 + margin, height), max(c0 - margin, 0), min(c1 + margin, width))
 
 
+@numba.njit(cache=True, nogil=True)
 def _square_clearance(occupied: np.ndarray, reach: int, offsets_sq: np.ndarray, cap: np.float32) -> np.ndarray:
     """Distance from each inner cell centre of ``occupied`` (``reach`` cells in from each side) to the nearest True square, capped.
 
-    ``offsets_sq[k]`` is ``f(k)**2`` (``f(0) = 0``, ``f(k) = k - 1/2``): the squared distance
-    along one axis from a centre to a square ``k`` cells away. Two min-plus passes (columns,
-    then rows) give ``min f(dr)**2 + f(dc)**2`` over the squares within ``reach`` cells.
+    ``offsets_sq[k]`` is ``f(k)**2`` (``f(0) = 0``, ``f(k) = k - 1/2``, increasing): the squared distance
+    along one axis from a centre to a square ``k`` cells away. Two min-plus passes give
+    ``min f(dr)**2 + f(dc)**2`` over the squares within ``reach`` cells, in float32: along each row the
+    nearest square (two sweeps: as ``offsets_sq`` increases, the nearest one gives the minimum), then
+    down the columns, one offset at a time over whole rows (``min(a, b) + o == min(a + o, b + o)`` in
+    floating point, as rounding is monotone), which vectorises.
     """
     k = reach
-    height, width = occupied.shape[0] - 2 * k, occupied.shape[1] - 2 * k
-    source = np.where(occupied, np.float32(0.0), np.float32(np.inf))
-    along_rows = source[:, k : k + width].copy()
-    for step in range(1, k + 1):
-        np.minimum(along_rows, source[:, k + step : k + step + width] + offsets_sq[step], out=along_rows)
-        np.minimum(along_rows, source[:, k - step : k - step + width] + offsets_sq[step], out=along_rows)
+    padded_height, padded_width = occupied.shape
+    height, width = padded_height - 2 * k, padded_width - 2 * k
+    inf = np.float32(np.inf)
+    far = padded_width + k + 1  # a distance beyond reach
+    along_rows = np.empty((padded_height, width), dtype=np.float32)  # f(dc)**2 of the nearest square in the row
+    nearest = np.empty(padded_width, dtype=np.int64)
+    for r in range(padded_height):
+        last = -far
+        for x in range(padded_width):  # distance to the nearest square at or left of x
+            if occupied[r, x]:
+                last = x
+            nearest[x] = x - last
+        last = padded_width + far
+        for x in range(padded_width - 1, -1, -1):  # ... or right of x
+            if occupied[r, x]:
+                last = x
+            nearest[x] = min(nearest[x], last - x)
+        for c in range(width):
+            distance = nearest[k + c]
+            along_rows[r, c] = offsets_sq[distance] if distance <= k else inf
     squared = along_rows[k : k + height].copy()
     for step in range(1, k + 1):
-        np.minimum(squared, along_rows[k + step : k + step + height] + offsets_sq[step], out=squared)
-        np.minimum(squared, along_rows[k - step : k - step + height] + offsets_sq[step], out=squared)
-    return np.minimum(np.sqrt(squared), cap).astype(np.float32, copy=False)
+        offset = offsets_sq[step]
+        for r in range(height):
+            above, below, row = along_rows[k + r - step], along_rows[k + r + step], squared[r]
+            for c in range(width):
+                row[c] = min(row[c], min(above[c], below[c]) + offset)
+    out = np.empty((height, width), dtype=np.float32)
+    for r in range(height):
+        for c in range(width):
+            out[r, c] = min(np.sqrt(squared[r, c]), cap)
+    return out
 
 
 def _check_number(name: str, value: float, positive: bool = False) -> None:
