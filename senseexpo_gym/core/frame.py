@@ -100,7 +100,8 @@ class GridFrame:
         width_m, height_m = self.size_m
         nx = 2.0 * (x_m - self.origin_m[0]) / width_m - 1.0
         ny = 2.0 * (y_m - self.origin_m[1]) / height_m - 1.0
-        return np.clip(np.array([nx, ny], dtype=np.float32), -1.0, 1.0)
+        # clamped before the float32 cast: the same values as clipping after it (rounding is monotone, +-1 exact)
+        return np.array([min(max(nx, -1.0), 1.0), min(max(ny, -1.0), 1.0)], dtype=np.float32)
 
     def normalised_from_cell(self, row: float, col: float) -> np.ndarray:
         """:meth:`normalised_from_world` of the centre of cell (row, col)."""

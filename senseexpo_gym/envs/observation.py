@@ -84,7 +84,8 @@ class BeliefWindows(ObservationType):
             out["predicted"] = source.belief.predicted_window_bytes(centre, np.empty((s, s), np.uint8))[None]
         out["overview"] = source.overview.image(frame.world_to_cell(pose.x_m, pose.y_m))
         x_norm, y_norm = frame.normalised_from_world(pose.x_m, pose.y_m)
-        out["pose"] = np.clip(np.array([x_norm, y_norm, math.cos(pose.heading_rad), math.sin(pose.heading_rad)], np.float32), -1, 1)
+        pose_values = (float(x_norm), float(y_norm), math.cos(pose.heading_rad), math.sin(pose.heading_rad))
+        out["pose"] = np.array([min(max(v, -1.0), 1.0) for v in pose_values], np.float32)  # = clipping the float32 values
         return out
 
 

@@ -148,7 +148,7 @@ class Navigator:
     def set_goal(self, goal_xy_m: tuple[float, float] | np.ndarray) -> None:
         """Aim at a world point; the same goal cell again keeps the current path (only its last point moves)."""
         goal = np.asarray(goal_xy_m, dtype=float).reshape(-1)
-        if goal.shape != (2,) or not np.all(np.isfinite(goal)):
+        if goal.shape != (2,) or not (math.isfinite(goal[0]) and math.isfinite(goal[1])):
             raise ActionError(f"goal must be two finite world coordinates (x_m, y_m), got {goal_xy_m!r}")
         cell = self.grid.cell_of(goal[0], goal[1])
         if not self.grid.contains_cell(*cell):
