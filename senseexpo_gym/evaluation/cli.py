@@ -37,7 +37,7 @@ PROG = "senseexpo-bench"
 
 #: ``--quick``: three procedural houses and two procedural office floors, every policy, one seed,
 #: 1000 steps, two worker processes, the non-learned "smoothing" predictor unless --predictor is
-#: given (34 s on the shared 2 cores with the 5 registered policies; with SenseExpoNet-S 112 s).
+#: given (21-34 s on the shared 2 cores with the 5 registered policies; with SenseExpoNet-S 71-88 s).
 QUICK_MAX_STEPS = 1000
 QUICK_WORKERS = 2
 QUICK_PREDICTOR = "smoothing"
