@@ -477,3 +477,10 @@ def test_dropout_passes_share_the_deterministic_part_and_equal_repeated_calls_bi
     np.testing.assert_array_equal(predictor.predict_samples(windows, 2)[1], predictor(windows))  # outside: plain passes
     with pytest.raises(ConfigError, match="positive int"):
         predictor.predict_samples(windows, 0)
+
+    class Inverted(TorchPredictor):  # a subclass with its own predict keeps it in every pass
+        def predict(self, windows):
+            return 1.0 - super().predict(windows)
+
+    inverted = Inverted(model, batch_size=2)
+    np.testing.assert_array_equal(inverted.predict_samples(windows, 2)[0], inverted(windows))

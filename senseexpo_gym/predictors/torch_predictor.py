@@ -299,6 +299,8 @@ class TorchPredictor(Predictor):
         batch = as_window_batch(windows, self.model.in_channels, self.name)
         if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
             raise ConfigError(f"predict_samples needs a positive int number of samples, got {samples!r}")
+        if type(self).predict is not TorchPredictor.predict:  # a subclass with its own predict: its own passes
+            return np.stack([self(batch) for _ in range(samples)])
         self._eval()
         with torch.inference_mode():
             features = [self.model.deterministic_features(self._tensor(chunk)) for chunk in self._chunks(batch)]
