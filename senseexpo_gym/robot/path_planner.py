@@ -107,8 +107,9 @@ def smooth_path(
 
 def shortcut_cells(from_rc: tuple[int, int], to_rc: tuple[int, int]) -> np.ndarray:
     """(n, 2) int cells holding the samples :func:`smooth_path` checks on the straight line between two cell centres."""
-    _, rows, cols, _, _ = _line_samples(np.asarray(from_rc, dtype=np.int64), np.asarray([to_rc], dtype=np.int64))
-    return np.stack([rows, cols], axis=1)
+    row0, col0 = (int(v) for v in from_rc)
+    row1, col1 = (int(v) for v in to_rc)
+    return _line_cells(row0, col0, row1, col1)
 
 
 def path_length_cells(points_rc: np.ndarray) -> float:
@@ -121,28 +122,34 @@ def path_length_cells(points_rc: np.ndarray) -> float:
 
 
 # ---------------------------------------------------------------------- helpers
-def _line_samples(from_rc: np.ndarray, to_rc: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Cells of points spaced at most half a cell on the lines from one cell centre to several others.
+@numba.njit(cache=True, nogil=True, inline="always")
+def _sample_count(offset_r: float, offset_c: float) -> int:
+    """Samples on the line from a cell centre to one ``(offset_r, offset_c)`` cells away: spaced at most half a cell, both ends included."""
+    return int(np.ceil(np.hypot(offset_r, offset_c) / SHORTCUT_SAMPLE_SPACING_CELLS)) + 1
 
-    Returns (owner, rows, cols, first_sample, sample_counts): sample i lies on the line to
-    ``to_rc[owner[i]]``; line j's samples are ``first_sample[j] : first_sample[j] + sample_counts[j]``.
-    """
-    offsets = (to_rc - from_rc).astype(float)
-    lengths = np.hypot(offsets[:, 0], offsets[:, 1])
-    sample_counts = np.ceil(lengths / SHORTCUT_SAMPLE_SPACING_CELLS).astype(np.int64) + 1
-    owner = np.repeat(np.arange(len(to_rc)), sample_counts)
-    first_sample = np.cumsum(sample_counts) - sample_counts
-    t = (np.arange(owner.size) - first_sample[owner]) / np.maximum(sample_counts[owner] - 1, 1)
-    points = from_rc + 0.5 + offsets[owner] * t[:, None]
-    rows = points[:, 0].astype(np.int64)  # points are >= 0.5, so truncation = floor
-    cols = points[:, 1].astype(np.int64)
-    return owner, rows, cols, first_sample, sample_counts
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _sample_cell(row0: int, col0: int, offset_r: float, offset_c: float, k: int, samples: int) -> tuple[int, int]:
+    """The cell of sample ``k`` of ``samples`` on the line from the centre of (row0, col0) (points are >= 0.5, so truncation = floor)."""
+    t = k / max(samples - 1, 1)
+    return int(row0 + 0.5 + offset_r * t), int(col0 + 0.5 + offset_c * t)
+
+
+@numba.njit(cache=True, nogil=True)
+def _line_cells(row0: int, col0: int, row1: int, col1: int) -> np.ndarray:
+    """(n, 2) int64 cells of the samples on the straight line between two cell centres (what :func:`smooth_path` checks)."""
+    offset_r, offset_c = float(row1 - row0), float(col1 - col0)
+    samples = _sample_count(offset_r, offset_c)
+    cells = np.empty((samples, 2), dtype=np.int64)
+    for k in range(samples):
+        cells[k, 0], cells[k, 1] = _sample_cell(row0, col0, offset_r, offset_c, k, samples)
+    return cells
 
 
 @numba.njit(cache=True, nogil=True)
 def _furthest_shortcut(path_rc, anchor, last, weights, clearance_cells, min_clearance, tolerance):
     """The furthest path index in [anchor + 2, last] joined to ``anchor`` by a straight line whose samples (those of
-    :func:`_line_samples`) all keep ``min_clearance`` and cost at most ``tolerance`` above the dearest path cell
+    :func:`_line_cells`) all keep ``min_clearance`` and cost at most ``tolerance`` above the dearest path cell
     replaced; ``anchor + 1`` when none is. Tries the furthest first and stops at the first line that passes."""
     dearest = np.empty(last - anchor + 1, dtype=weights.dtype)  # running maximum of the path's weights from the anchor
     dearest[0] = weights[path_rc[anchor, 0], path_rc[anchor, 1]]
@@ -152,14 +159,11 @@ def _furthest_shortcut(path_rc, anchor, last, weights, clearance_cells, min_clea
     for j in range(last, anchor + 1, -1):
         offset_r = float(path_rc[j, 0] - row0)
         offset_c = float(path_rc[j, 1] - col0)
-        samples = int(np.ceil(np.hypot(offset_r, offset_c) / SHORTCUT_SAMPLE_SPACING_CELLS)) + 1
-        steps = max(samples - 1, 1)
+        samples = _sample_count(offset_r, offset_c)
         limit = dearest[j - anchor] + tolerance
         passes = True
         for k in range(samples):
-            t = k / steps
-            r = int(row0 + 0.5 + offset_r * t)  # points are >= 0.5, so truncation = floor
-            c = int(col0 + 0.5 + offset_c * t)
+            r, c = _sample_cell(row0, col0, offset_r, offset_c, k, samples)
             if not (clearance_cells[r, c] >= min_clearance and weights[r, c] <= limit):
                 passes = False
                 break
