@@ -72,6 +72,53 @@ def path_costs_to_m(cost_weights: np.ndarray, robot_rc: tuple[int, int], resolut
     return out
 
 
+def pooled_cost_weights(cost_weights: np.ndarray, pool: int) -> np.ndarray:
+    """``cost_weights`` min-pooled over ``pool`` x ``pool`` blocks (inf padding): a coarse map for many path costs.
+
+    The minimum keeps every passage open (a block is passable when one of its cells is), so coarse costs are
+    never infinite where the robot can drive; they may cut corners by up to a block.
+    """
+    weights = np.asarray(check_cost_weights(cost_weights), dtype=np.float32)
+    if pool == 1:
+        return weights
+    h, w = weights.shape
+    padded = np.full((-(-h // pool) * pool, -(-w // pool) * pool), np.inf, dtype=np.float32)
+    padded[:h, :w] = weights
+    pooled = padded[0::pool, 0::pool].copy()
+    for dr in range(pool):
+        for dc in range(pool):
+            np.minimum(pooled, padded[dr::pool, dc::pool], out=pooled)
+    return pooled
+
+
+def pooled_path_costs_m(pooled: np.ndarray, pool: int, resolution_m: float, source_rc: tuple[int, int], targets_rc,
+                        window_m: float | None = None) -> np.ndarray:
+    """(n,) path metres on a :func:`pooled_cost_weights` map from full-resolution cell ``source_rc`` to each target cell.
+
+    With ``window_m`` the search runs on the square of that half-width around the source only (inf beyond it, and where a
+    path would leave it): a bounded search for the many short legs of a tour. np.inf where unreachable.
+    """
+    targets = np.asarray(targets_rc, dtype=np.int64).reshape(-1, 2)
+    if targets.shape[0] == 0:
+        return np.zeros(0)
+    targets = targets // pool
+    src = (int(source_rc[0]) // pool, int(source_rc[1]) // pool)
+    if not np.isfinite(pooled[src]):  # a source block pooled with only walls: stand on it anyway
+        pooled = pooled.copy()
+        pooled[src] = 1.0
+    coarse_m = resolution_m * pool
+    if window_m is None:
+        return path_costs_to_m(pooled, src, coarse_m, targets)
+    half = int(math.ceil(window_m / coarse_m))
+    r0, c0 = max(src[0] - half, 0), max(src[1] - half, 0)
+    r1, c1 = min(src[0] + half + 1, pooled.shape[0]), min(src[1] + half + 1, pooled.shape[1])
+    out = np.full(len(targets), np.inf)
+    inside = (targets[:, 0] >= r0) & (targets[:, 0] < r1) & (targets[:, 1] >= c0) & (targets[:, 1] < c1)
+    if inside.any():
+        out[inside] = path_costs_to_m(pooled[r0:r1, c0:c1], (src[0] - r0, src[1] - c0), coarse_m, targets[inside] - np.array([r0, c0]))
+    return out
+
+
 class BestGainPerCost(NamedTuple):
     """The answer of :func:`best_gain_per_cost`.
 
