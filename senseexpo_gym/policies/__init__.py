@@ -11,21 +11,33 @@ from typing import Any, Callable
 from senseexpo_gym.errors import ConfigError
 from senseexpo_gym.policies.base import ExplorationPolicy, FrontierGoal, FrontierRegionConfig, PolicyConfig
 from senseexpo_gym.policies.learned_frontier import LearnedFrontierConfig, LearnedFrontierPolicy
+from senseexpo_gym.policies.known_map_tour import KnownMapTourConfig, KnownMapTourPolicy
 from senseexpo_gym.policies.mapex import MapExConfig, MapExPolicy
 from senseexpo_gym.policies.nearest_frontier import NearestFrontierConfig, NearestFrontierPolicy
 from senseexpo_gym.policies.random_frontier import RandomFrontierConfig, RandomFrontierPolicy
 from senseexpo_gym.policies.senseexpo_frontier import SenseExpoFrontierConfig, SenseExpoFrontierPolicy
+from senseexpo_gym.policies.senseexpo_tour import SenseExpoTourConfig, SenseExpoTourPolicy
 from senseexpo_gym.predictors.base import Predictor
 
 _FACTORIES: dict[str, tuple[type, Callable[..., ExplorationPolicy]]] = {
     NearestFrontierPolicy.name: (NearestFrontierConfig, lambda predictor, cfg: NearestFrontierPolicy(cfg)),
     SenseExpoFrontierPolicy.name: (SenseExpoFrontierConfig, lambda predictor, cfg: SenseExpoFrontierPolicy(cfg)),
+    SenseExpoTourPolicy.name: (SenseExpoTourConfig, lambda predictor, cfg: SenseExpoTourPolicy(cfg, _single(predictor))),
     MapExPolicy.name: (MapExConfig, lambda predictor, cfg: MapExPolicy(predictor, cfg)),
     RandomFrontierPolicy.name: (RandomFrontierConfig, lambda predictor, cfg: RandomFrontierPolicy(cfg)),
     LearnedFrontierPolicy.name: (LearnedFrontierConfig, lambda predictor, cfg: LearnedFrontierPolicy(cfg)),
+    # benchmarks only: reads the ground truth (the evaluation loop hands it over; see policies/known_map_tour.py)
+    KnownMapTourPolicy.name: (KnownMapTourConfig, lambda predictor, cfg: KnownMapTourPolicy(cfg)),
 }
 
 POLICY_NAMES = tuple(_FACTORIES)
+
+
+def _single(predictor: Predictor | list[Predictor] | None) -> Predictor | None:
+    """The predictor of a policy that takes one (the first of an ensemble list), or None."""
+    if isinstance(predictor, (list, tuple)):
+        return predictor[0] if predictor else None
+    return predictor
 
 
 def policy_config(name: str, **config: Any) -> PolicyConfig:
@@ -51,5 +63,6 @@ def make_policy(name: str, predictor: Predictor | list[Predictor] | None = None,
 __all__ = [
     "ExplorationPolicy", "FrontierGoal", "PolicyConfig", "FrontierRegionConfig", "POLICY_NAMES", "make_policy", "policy_config",
     "NearestFrontierPolicy", "NearestFrontierConfig", "SenseExpoFrontierPolicy", "SenseExpoFrontierConfig",
+    "SenseExpoTourPolicy", "SenseExpoTourConfig", "KnownMapTourPolicy", "KnownMapTourConfig",
     "MapExPolicy", "MapExConfig", "RandomFrontierPolicy", "RandomFrontierConfig", "LearnedFrontierPolicy", "LearnedFrontierConfig",
 ]

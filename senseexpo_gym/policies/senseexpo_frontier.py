@@ -322,9 +322,9 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
         radius_cells = int(round(cfg.gain_radius_m / view.resolution_m))
         # The flood reads "open" (unobserved, p <= obstacle_above) and the weight (1 - p, or the never-predicted
         # weight) of the cells it reaches only, instead of two whole-map arrays.
-        gains = _flood_gains(observed, predicted, np.ascontiguousarray(was_predicted, dtype=bool), view.was_predicted is not None,
-                             np.float32(cfg.obstacle_above), np.float32(cfg.unpredicted_free_weight), seeds, labels,
-                             len(members), radius_cells)
+        gains, _ = flood_gains(observed, predicted, np.ascontiguousarray(was_predicted, dtype=bool), view.was_predicted is not None,
+                               np.float32(cfg.obstacle_above), np.float32(cfg.unpredicted_free_weight), seeds, labels,
+                               len(members), radius_cells)
         return gains * view.resolution_m**2
 
     # ------------------------------------------------------------------ goal selection
@@ -455,11 +455,13 @@ def _open_unknown(observed: np.ndarray, predicted: np.ndarray, obstacle_above: f
 
 
 @numba.njit(cache=True, nogil=True)
-def _flood_gains(observed, predicted, was_predicted, use_was_predicted, obstacle_above, unpredicted_free_weight,
-                 seeds, labels, n_labels, radius_cells):  # pragma: no cover - compiled
+def flood_gains(observed, predicted, was_predicted, use_was_predicted, obstacle_above, unpredicted_free_weight,
+                seeds, labels, n_labels, radius_cells):  # pragma: no cover - compiled
     """Multi-source 4-connected BFS from the seed cells through the open cells (:func:`_open_unknown`) up to
     ``radius_cells`` steps; each open cell goes to the first label that reaches it and adds its free weight
-    (float32 ``1 - p``, or ``unpredicted_free_weight`` where ``use_was_predicted`` and never predicted) to that label's gain."""
+    (float32 ``1 - p``, or ``unpredicted_free_weight`` where ``use_was_predicted`` and never predicted) to that label's gain.
+
+    Returns (gains per label in cells, float64; the flat (H * W,) int32 label owning each cell, -1 = none; seeds included)."""
     h, w = observed.shape
     owner = np.full(h * w, -1, np.int32)
     dist = np.zeros(h * w, np.int32)
@@ -510,7 +512,7 @@ def _flood_gains(observed, predicted, was_predicted, use_was_predicted, obstacle
             gains[owner[cell]] += weight
             queue[tail] = n
             tail += 1
-    return gains
+    return gains, owner
 
 
 def _best_reachable(clusters: FrontierClusters, allowed: np.ndarray, standable: np.ndarray, source: str) -> FrontierGoal | None:
