@@ -199,11 +199,14 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
-def make_config(preset: str | ExplorationConfig = "default", **overrides: Any) -> ExplorationConfig:
-    """A config from a preset name (or a config) plus overrides; nested ``lidar`` / ``robot`` take dicts."""
+def make_config(preset: str | ExplorationConfig | Mapping[str, Any] = "default", **overrides: Any) -> ExplorationConfig:
+    """A config from a preset name (or a config, or a dict of fields over the default) plus overrides; nested
+    ``lidar`` / ``robot`` take dicts."""
     if isinstance(preset, ExplorationConfig):
         base = preset
-    elif preset in PRESETS:
+    elif isinstance(preset, Mapping):  # HighwayEnv style: gym.make(id, config={...})
+        base = _apply(ExplorationConfig(), preset)
+    elif isinstance(preset, str) and preset in PRESETS:
         base = _apply(ExplorationConfig(), PRESETS[preset])
     else:
         raise ConfigError(f"unknown config preset {preset!r}; known presets: {sorted(PRESETS)}")
