@@ -169,6 +169,11 @@ class ExplorationEnv(gym.Env):
     def _predict(self) -> None:
         """Run the predictor on the window around the robot and fuse it into the global predicted map."""
         centre = self._robot_cell()
+        if getattr(self.predictor, "whole_map", False):  # the benchmark-only whole-map oracle: the truth everywhere
+            h, w = self.grid.shape
+            side = max(h, w) + 2  # centred on the map's middle, this window covers every cell
+            self._belief.fuse_prediction((h // 2, w // 2), ground_truth_window(self.grid.cells, (h // 2, w // 2), side))
+            return
         self._belief.local_window_into(centre, self._window_buffer[0])
         if getattr(self.predictor, "needs_ground_truth", False):  # the benchmark-only oracle (predictors/oracle.py)
             self.predictor.set_truth_window(ground_truth_window(self.grid.cells, centre, self.config.window_cells))

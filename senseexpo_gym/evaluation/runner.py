@@ -359,6 +359,13 @@ def run_episode(job: EpisodeJob) -> EpisodeRecord:
 
 def make_episode_policy(spec: PolicySpec, env: gym.Env) -> ExplorationPolicy:
     """The policy of ``spec`` for an episode in ``env``: the env's predictor unless the spec names its own, MapEx tiles of the env's window."""
+    policy = _build_policy(spec, env)
+    if getattr(policy, "needs_ground_truth", False):  # the benchmark-only known-map ceiling (policies/known_map_tour.py)
+        policy.set_ground_truth(env.unwrapped.grid, env.unwrapped.config.lidar)
+    return policy
+
+
+def _build_policy(spec: PolicySpec, env: gym.Env) -> ExplorationPolicy:
     if spec.factory is not None:
         return spec.factory(env)
     overrides = dict(spec.overrides)

@@ -20,6 +20,8 @@ from senseexpo_gym.errors import PredictorError
 from senseexpo_gym.predictors.base import Predictor
 
 ORACLE_NAME = "oracle"
+#: The whole-map oracle: the env fuses the ground truth of the whole map at every prediction.
+ORACLE_MAP_NAME = "oracle-map"
 
 
 def ground_truth_window(cells: np.ndarray, centre_rc: tuple[int, int], side_cells: int, out: np.ndarray | None = None) -> np.ndarray:
@@ -61,3 +63,15 @@ class OraclePredictor(Predictor):
                                  f"got input of shape {windows.shape}")
         truth, self._truth = self._truth, None  # one truth window serves exactly one prediction
         return truth[None].copy()
+
+
+class WholeMapOraclePredictor(OraclePredictor):
+    """The oracle over the whole map: what a perfect *global* predictor would give a planner.
+
+    The env hands it the ground truth of a window covering the whole map (:attr:`whole_map`), so
+    every unobserved cell, not only those near the robot, carries its true occupancy. Benchmarks only.
+    """
+
+    name = ORACLE_MAP_NAME
+    #: The env predicts a window covering the whole map for predictors that set this.
+    whole_map = True

@@ -17,7 +17,7 @@ from typing import Callable
 from senseexpo_gym.errors import ConfigError
 from senseexpo_gym.predictors.base import Predictor
 from senseexpo_gym.predictors.heuristic import SmoothingPredictor, UniformPredictor
-from senseexpo_gym.predictors.oracle import ORACLE_NAME, OraclePredictor
+from senseexpo_gym.predictors.oracle import ORACLE_MAP_NAME, ORACLE_NAME, OraclePredictor, WholeMapOraclePredictor
 
 ENTRY_POINT_GROUP = "senseexpo_gym.predictors"
 CHECKPOINT_SUFFIXES = (".pt", ".pth", ".ckpt")
@@ -26,6 +26,7 @@ _BUILTIN: dict[str, Callable[[], Predictor]] = {
     "none": UniformPredictor,
     "smoothing": SmoothingPredictor,
     ORACLE_NAME: OraclePredictor,  # benchmarks only: reads the ground truth (see predictors/oracle.py)
+    ORACLE_MAP_NAME: WholeMapOraclePredictor,  # benchmarks only: the ground truth of the whole map
 }
 
 
