@@ -48,6 +48,9 @@ from senseexpo_gym.policies.tour import open_tour_order, refine_for_gain
 from senseexpo_gym.robot.costmap import InflatedCostMap
 from senseexpo_gym.sensors.lidar import LidarConfig, beam_offsets_rad
 
+#: The ceiling of every results table, per episode and level the better of these two (name -> config overrides): the
+#: next-best-view race on the known map, and the ordered set-cover tour that finishes.
+CEILING_VARIANTS: dict[str, dict[str, str]] = {"known_map_tour[greedy]": {"route": "greedy"}, "known_map_tour[tour]": {"route": "tour"}}
 #: ``FrontierGoal.source`` of the ceiling's goals (validated against the viewpoint's own targets).
 KNOWN_MAP_SOURCE = "known_map"
 
@@ -61,12 +64,15 @@ class KnownMapTourConfig(PolicyConfig):
         target_every_cells: the coverage cells to see are every this-many-th in rows and columns.
         cost_pool_cells: cost-map pooling of the route's path costs (1 = the navigator's own cells).
         finish_weight: the route objective's weight of the route length against the gain-weighted mean arrival.
+        route: ``"tour"`` (the ordered set cover above) or ``"greedy"`` (the next-best view on the known map: the candidate
+            that sees most unobserved targets per metre of path, the race a perfect greedy planner would run).
     """
 
     lattice_m: float = 1.0
     target_every_cells: int = 2
     cost_pool_cells: int = 2
-    finish_weight: float = 1.0
+    finish_weight: float = 2.0
+    route: str = "tour"
 
     def _check(self, name: str, value: Any) -> str | None:
         if name == "lattice_m" and not (is_real(value) and value > 0):
@@ -74,6 +80,8 @@ class KnownMapTourConfig(PolicyConfig):
         if name in ("target_every_cells", "cost_pool_cells") and not (
                 isinstance(value, int) and not isinstance(value, bool) and value >= 1):
             return "must be an integer >= 1"
+        if name == "route" and value not in ("tour", "greedy"):
+            return "must be 'tour' or 'greedy'"
         if name == "finish_weight" and not (is_real(value) and value >= 0):
             return "must be a finite number >= 0"
         return super()._check(name, value)
@@ -167,6 +175,8 @@ class KnownMapTourPolicy(ExplorationPolicy):
         targets = self._targets
         unobserved = view.observed[targets[:, 0], targets[:, 1]] == UNKNOWN
         ok = allowed[self._candidates[:, 0], self._candidates[:, 1]]
+        if self.config.route == "greedy":
+            return self._best_view(view, unobserved, ok)
         chosen, fresh = _greedy_cover([ids if ok[i] else ids[:0] for i, ids in enumerate(self._seen_by)], ~unobserved)
         if not chosen:
             return None
@@ -184,6 +194,21 @@ class KnownMapTourPolicy(ExplorationPolicy):
         first = int(order[0]) - 1
         r, c = cells[first]
         return FrontierGoal(cell_rc=(int(r), int(c)), members_rc=targets[fresh[first]], score=0.0, source=KNOWN_MAP_SOURCE)
+
+    def _best_view(self, view: PlannerView, unobserved: np.ndarray, ok: np.ndarray) -> FrontierGoal | None:
+        """The candidate that sees most unobserved targets per metre of path (legs under 1 m count as 1 m)."""
+        gains = np.array([np.count_nonzero(unobserved[ids]) if ok[i] else 0 for i, ids in enumerate(self._seen_by)], dtype=np.float64)
+        if not gains.any():
+            return None
+        costs = pooled_path_costs_m(self._pooled, self._pool, view.resolution_m, view.robot_cell, self._candidates)
+        score = np.where(np.isfinite(costs) & (gains > 0), gains / np.maximum(costs, 1.0), -1.0)
+        best = int(np.argmax(score))
+        if score[best] <= 0:
+            return None
+        ids = self._seen_by[best]
+        r, c = self._candidates[best]
+        return FrontierGoal(cell_rc=(int(r), int(c)), members_rc=self._targets[ids[unobserved[ids]]], score=float(score[best]),
+                            source=KNOWN_MAP_SOURCE)
 
     def _cost_row(self, index: int, resolution_m: float) -> np.ndarray:
         """Path metres on the true map from candidate ``index`` to every candidate (computed once per episode)."""
