@@ -102,7 +102,7 @@ class SenseExpoTourConfig(PolicyConfig):
     cost_window_m: float = 20.0
     cost_refresh_steps: int = 100
     max_tour_viewpoints: int = 30
-    finish_weight: float = 0.5
+    finish_weight: float = 1.0
     lkh_runs: int = 1
     replan_every_steps: int = 5
     replan_gain_change: float = 0.2
