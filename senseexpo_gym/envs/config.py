@@ -67,8 +67,10 @@ class ExplorationConfig:
     Prediction / observation:
         window_cells: side of the square local window fed to the predictor (cells).
         overview_cells: side of the fixed-size global overview image (cells of the image).
-        predictor: registered predictor name (``"senseexpo-s"``, the shipped SenseExpoNet-S, the
-            default; ``"unet-s"``, ``"smoothing"``, ``"none"``, ...), a checkpoint
+        predictor: registered predictor name (``"senseexpo-s-bce"``, the shipped SenseExpoNet-S fine-tuned with a
+            BCE term, the default: the SenseExpo planner explores fastest with it on the training floors, see
+            ``docs/results/real_floors/tuning_sensitivity.md``; ``"senseexpo-s"``, ``"unet-s"``, ``"smoothing"``,
+            ``"none"``, ...), a checkpoint
             path, or a :class:`~senseexpo_gym.predictors.base.Predictor` instance.
         predict_every_steps: run the predictor every this many steps (1 = every step).
         global_prediction_refresh_steps: the shared whole-map prediction of the env's predictor
@@ -112,7 +114,7 @@ class ExplorationConfig:
 
     window_cells: int = 256
     overview_cells: int = 128
-    predictor: Any = "senseexpo-s"
+    predictor: Any = "senseexpo-s-bce"
     predict_every_steps: int = 5
     global_prediction_refresh_steps: int = 10
     observation: dict = field(default_factory=lambda: {"type": "belief_windows"})
