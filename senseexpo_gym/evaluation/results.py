@@ -48,7 +48,7 @@ from senseexpo_gym.metrics import METRIC_NAMES
 
 SCHEMA_VERSION = 2
 TERMINATIONS = ("exploration_complete", "coverage_target", "policy_done", "max_steps", "error")
-COVERAGE_THRESHOLDS = (0.5, 0.6, 0.7, 0.8, 0.9)
+COVERAGE_THRESHOLDS = (0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99)
 #: Per-step trace columns: T, every measure of :mod:`senseexpo_gym.metrics`, distance and wall-clock.
 TRACE_COLUMNS = ("T", *METRIC_NAMES, "path_length_m", "step_wall_s")
 #: The two coverage measures time-to-coverage is reported for: label -> (trace column, EpisodeSummary field).
