@@ -94,7 +94,8 @@ def first_step_at(trace: dict[str, list], column: str, level: float) -> int | No
     return None
 
 
-def paired_ratios(episodes, policy: str, reference: str = "nearest_frontier", column: str = "coverage") -> dict[float, tuple[float, int]]:
+def paired_ratios(episodes, policy: str, reference: str = "nearest_frontier", column: str = "coverage",
+                  levels: tuple[float, ...] = LEVELS) -> dict[float, tuple[float, int]]:
     """Level -> (mean of T_policy / T_reference over the episodes where both reach it, number of such episodes)."""
     by_key: dict[tuple, dict[str, Any]] = {}
     for record in episodes:
@@ -103,7 +104,7 @@ def paired_ratios(episodes, policy: str, reference: str = "nearest_frontier", co
         k = (record.key.map, record.key.start, record.key.seed)
         by_key.setdefault(k, {})[record.key.policy] = record.trace
     out = {}
-    for level in LEVELS:
+    for level in levels:
         ratios = []
         for traces in by_key.values():
             if policy in traces and reference in traces:
