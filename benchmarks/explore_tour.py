@@ -4,7 +4,8 @@ and the known-map ceiling, each run to the env's end (3000-step cap), and what t
 Regenerates ``docs/results/tour/`` (``README.md`` tables, ``summaries.csv``, coverage curves)::
 
     python benchmarks/explore_tour.py --out runs/tour --docs docs/results/tour --workers 2 \\
-        --stored docs/results/real_floors/summaries.csv
+        --stored docs/results/real_floors/summaries.csv docs/results/learned_frontier/summaries_kth.csv \\
+        docs/results/learned_frontier/summaries_mrpb.csv
 
 Episodes: those of ``benchmarks/explore_real_floors.py`` (the 44 KTH test-floor starts: published MapEx starts on 4
 floors, seeded random starts 0-3 on the other 7; the 13 MRPB published starts), every policy on the same ones.
@@ -17,7 +18,7 @@ Runs (the env's predictor decides what the planners see; nearest frontier and th
 * ``--value-predictors`` (default ``none senseexpo-s senseexpo-s-bce oracle oracle-map``): both SenseExpo planners with
   each, named ``planner@predictor``: the prediction-value table pairs each with the same planner ``@none``.
 
-``--stored`` adds the rows of policies this script does not run (MapEx-style with the LaMa-S ensemble,
+``--stored`` (one or more files) adds the rows of policies this script does not run (MapEx-style with the LaMa-S ensemble,
 ``learned_frontier``) from a ``summaries.csv`` of ``explore_real_floors.py``, paired on the same episodes, for T50-T90
 and the end (those files have no T95 / T99); the table says where each row comes from. Re-running with the same
 ``--out`` resumes; ``--report-only`` writes the tables of whatever has finished.
@@ -50,6 +51,8 @@ CEILINGS = CEILING_VARIANTS
 CEILING = "ceiling (known map)"
 PLANNERS = ("senseexpo_tour", "senseexpo_frontier")
 STORED_POLICIES = ("mapex_ensemble", "mapex", "learned_frontier@senseexpo-s-bce")
+#: The stored files' nearest frontier: the stored rows pair with this run's only where its episodes are the same.
+STORED_REFERENCE = "nearest_frontier (stored)"
 
 
 def default_predictor() -> str:
@@ -163,6 +166,13 @@ def report(rows: list[dict[str, Any]], default: str, value_predictors: list[str]
              "0 = nearest frontier, 1 = the known-map ceiling. The ceiling reads the ground truth (benchmark only); its row "
              f"is the better of {', '.join(CEILINGS)} per episode. Env predictor of the unmarked rows: `{default}`.",
              "", "Row sources: " + "; ".join(sources) + ". Stored rows have no T95 / T99 (n/a)."]
+    same = [r["key"] for r in rows if r["policy"] == STORED_REFERENCE
+            and any(o["policy"] == "nearest_frontier" and o["key"] == r["key"] and o["dataset"] == r["dataset"] and o["steps"] == r["steps"]
+                    and o["T"][0.9] == r["T"][0.9] for o in rows)]
+    total = sum(r["policy"] == STORED_REFERENCE for r in rows)
+    if total:
+        lines += ["", f"Stored rows pair with this run's episodes: the stored nearest frontier equals this run's (steps and T90) "
+                      f"on {len(same)} of {total} episodes."]
     planners = [*PLANNERS, "nearest_frontier", *CEILINGS, CEILING, *STORED_POLICIES]
     for dataset in sorted({r["dataset"] for r in rows}):
         present = [p for p in planners if any(r["policy"] == p and r["dataset"] == dataset for r in rows)]
@@ -186,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--docs", default=None, help="where to write the tables and figures (e.g. docs/results/tour)")
     parser.add_argument("--datasets", nargs="+", default=["kth", "mrpb"], choices=["kth", "mrpb"])
     parser.add_argument("--value-predictors", nargs="*", default=["none", "senseexpo-s", "senseexpo-s-bce", "oracle", "oracle-map"])
-    parser.add_argument("--stored", default=None, help="summaries.csv with the rows of MapEx-style and learned_frontier")
+    parser.add_argument("--stored", nargs="*", default=[], help="summaries.csv files with the rows of MapEx-style and learned_frontier")
     parser.add_argument("--max-steps", type=int, default=3000)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--report-only", action="store_true", help="run nothing: the tables of the finished episodes")
@@ -205,7 +215,11 @@ def main(argv: list[str] | None = None) -> int:
                                       workers=args.workers, out_dir=str(out))
             episodes += evaluate(policies_for(predictor, default), maps, starts, seeds, config).episodes
     result = EvaluationResult(episodes)
-    rows = with_ceiling(episode_rows(result, default) + (stored_rows(args.stored, STORED_POLICIES) if args.stored else []))
+    stored = [row for path in args.stored for row in stored_rows(path, (*STORED_POLICIES, "nearest_frontier"))]
+    for row in stored:  # the stored reference: checked against this run's, not used
+        if row["policy"] == "nearest_frontier":
+            row["policy"] = STORED_REFERENCE
+    rows = with_ceiling(episode_rows(result, default) + stored)
     docs = Path(args.docs or args.out)
     command = "python benchmarks/explore_tour.py " + " ".join(argv if argv is not None else sys.argv[1:])
     text = report(rows, default, args.value_predictors, command, time.perf_counter() - started)

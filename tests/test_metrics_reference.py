@@ -125,7 +125,7 @@ def test_incremental_metrics_equal_the_reference_at_every_step(env_id, policy_na
                 break
         assert steps >= 20, f"{env_id} {policy_name}: only {steps} steps were checked"
         assert info["coverage"] > 0
-        if predictor == "senseexpo-s":
+        if predictor == "senseexpo-s" and info["coverage"] < 1.0:  # (a fast policy may see every cell: nothing left to predict)
             assert info["map_coverage"] > info["coverage"], "the learned predictor should have made unobserved cells certain"
     finally:
         env.close()

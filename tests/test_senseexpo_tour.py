@@ -18,6 +18,7 @@ from senseexpo_gym.evaluation.runner import PolicySpec, make_episode_policy
 from senseexpo_gym.loaders import kth_xml_training_floors, save_map
 from senseexpo_gym.policies import make_policy
 from senseexpo_gym.policies.frontier_clusters import IncrementalFrontierClusters
+from senseexpo_gym.policies.known_map_tour import CEILING_VARIANTS
 from senseexpo_gym.policies.grid_dbscan import dbscan_cells
 from senseexpo_gym.policies.tour import open_tour_order, refine_for_gain, route_length_m, route_objective
 
@@ -203,32 +204,33 @@ def test_tour_visits_the_dead_end_room_next_to_it_before_leaving(tmp_path: Path)
 
 
 # ---------------------------------------------------------------------- real floors
+def _episode_policy_to_the_end(env, spec: PolicySpec, seed: int):
+    """Reset ``env``, build ``spec`` as the evaluation loop does (the ceiling gets the truth), drive to the end."""
+    observation, info = env.reset(seed=seed)
+    policy = make_episode_policy(spec, env)
+    policy.reset(seed)
+    while True:
+        observation, _, terminated, truncated, info = env.step(policy.act(observation, info))
+        if terminated or truncated:
+            return policy, info, terminated
+
+
 def test_tour_planner_ends_by_the_env_rule_on_a_kth_training_floor() -> None:
     floor = kth_xml_training_floors()[0]
     env = gymnasium.make("SenseExpo-v0", predictor="smoothing", map_source="file", map_path=str(floor), start_mode="random",
                          max_steps=3000)
-    observation, info = env.reset(seed=0)
-    policy = make_episode_policy(PolicySpec("senseexpo_tour"), env)
-    policy.reset(0)
-    while True:
-        observation, _, terminated, truncated, info = env.step(policy.act(observation, info))
-        if terminated or truncated:
-            break
+    policy, info, terminated = _episode_policy_to_the_end(env, PolicySpec("senseexpo_tour"), seed=0)
     assert terminated and info["exploration_complete"], (info["step"], info["coverage"])
     assert info["coverage"] >= 0.97
     assert policy.plan_times_s and np.median(policy.plan_times_s) > 0
     env.close()
 
 
-def test_ceiling_covers_a_procedural_floor() -> None:
+@pytest.mark.parametrize("variant", sorted(CEILING_VARIANTS))
+def test_ceiling_covers_a_procedural_floor(variant: str) -> None:
     env = gymnasium.make("SenseExpo-v0", predictor="none", max_steps=3000)
-    observation, info = env.reset(seed=2)
-    policy = make_episode_policy(PolicySpec("known_map_tour"), env)
-    policy.reset(2)
-    while True:
-        observation, _, terminated, truncated, info = env.step(policy.act(observation, info))
-        if terminated or truncated:
-            break
+    spec = PolicySpec(variant, CEILING_VARIANTS[variant], base_policy="known_map_tour")
+    _, info, terminated = _episode_policy_to_the_end(env, spec, seed=2)
     assert info["coverage"] >= 0.99, info["coverage"]
     assert terminated
     env.close()
