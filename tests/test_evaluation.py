@@ -41,8 +41,8 @@ def trace_of(coverage, accuracy=None, map_coverage=None):
 def test_summary_time_to_coverage_and_held_auc():
     trace = trace_of([0.1, 0.4, 0.55, 0.65, 0.92], accuracy=[1.0, 1.0, 0.9, 0.8, 0.75], map_coverage=[0.3, 0.6, 0.8, 0.9, 1.0])
     s = summarise(trace, max_steps=9)
-    assert s.time_to_coverage == {"0.5": 2, "0.6": 3, "0.7": 4, "0.8": 4, "0.9": 4}
-    assert s.time_to_map_coverage == {"0.5": 1, "0.6": 1, "0.7": 2, "0.8": 2, "0.9": 3}
+    assert s.time_to_coverage == {"0.5": 2, "0.6": 3, "0.7": 4, "0.8": 4, "0.9": 4, "0.95": None, "0.99": None}
+    assert s.time_to_map_coverage == {"0.5": 1, "0.6": 1, "0.7": 2, "0.8": 2, "0.9": 3, "0.95": 4, "0.99": 4}
     assert s.steps == 4 and s.final_coverage == 0.92
     assert s.final_map_coverage == 1.0 and s.final_map_accuracy == 0.75 and s.final_correct_map_coverage == 0.75
     assert s.final_prediction_accuracy == 0.75 and s.final_occupied_iou == 0.5
