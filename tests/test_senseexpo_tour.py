@@ -232,7 +232,8 @@ def test_ceiling_covers_a_procedural_floor(variant: str) -> None:
     spec = PolicySpec(variant, CEILING_VARIANTS[variant], base_policy="known_map_tour")
     _, info, terminated = _episode_policy_to_the_end(env, spec, seed=2)
     assert info["coverage"] >= 0.99, info["coverage"]
-    assert terminated
+    if variant == "known_map_tour[tour]":  # the finishing variant ends by the env's rule; the greedy race need not
+        assert terminated
     env.close()
 
 

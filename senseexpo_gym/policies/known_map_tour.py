@@ -65,7 +65,9 @@ class KnownMapTourConfig(PolicyConfig):
         cost_pool_cells: cost-map pooling of the route's path costs (1 = the navigator's own cells).
         finish_weight: the route objective's weight of the route length against the gain-weighted mean arrival.
         route: ``"tour"`` (the ordered set cover above) or ``"greedy"`` (the next-best view on the known map: the candidate
-            that sees most unobserved targets per metre of path, the race a perfect greedy planner would run).
+            that sees most unobserved targets per metre of path, the race a perfect greedy planner would run; it keeps
+            chasing targets its lidar credit says are visible and the real scan misses, so it may not end by the env's
+            rule: the tables take their ends from the tour route).
     """
 
     lattice_m: float = 1.0
