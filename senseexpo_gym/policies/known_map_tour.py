@@ -104,7 +104,6 @@ class KnownMapTourPolicy(ExplorationPolicy):
     def reset(self, seed: int | None = None) -> None:
         super().reset(seed)
         self._prepared = False
-        self._goal_targets = np.zeros((0, 2), dtype=np.int64)
         #: Seconds each route plan took this episode.
         self.plan_times_s: list[float] = []
 
@@ -231,6 +230,7 @@ def lidar_cells_seen(grid: OccupancyGrid, lidar: LidarConfig, cells_rc: np.ndarr
     res = grid.resolution_m
     blocking = raycast.padded_blocking_mask(grid.cells)
     offsets = beam_offsets_rad(lidar)
+    offset_cos, offset_sin, dropped = np.cos(offsets), np.sin(offsets), np.zeros(len(offsets), dtype=np.bool_)
     observed = np.full((h, w), UNKNOWN, dtype=np.uint8)  # scratch: each scan's cells are reset after it
     predicted = np.zeros((h, w), dtype=np.float32)
     coverage = np.zeros((h, w), dtype=bool)
@@ -239,8 +239,8 @@ def lidar_cells_seen(grid: OccupancyGrid, lidar: LidarConfig, cells_rc: np.ndarr
     out = []
     for r, c in np.asarray(cells_rc, dtype=np.int64).reshape(-1, 2).tolist():
         x_m, y_m = grid.frame.cell_to_world(r + 0.5, c + 0.5)
-        cast = BeamCast(grid.frame, blocking, Pose(x_m, y_m, 0.0), r + 0.5, c + 0.5, offsets, np.cos(offsets), np.sin(offsets),
-                        lidar.max_range_m, np.zeros(len(offsets), dtype=np.bool_))
+        cast = BeamCast(grid.frame, blocking, Pose(x_m, y_m, 0.0), r + 0.5, c + 0.5, offsets, offset_cos, offset_sin,
+                        lidar.max_range_m, dropped)
         stats = raycast.new_stats()
         raycast.cast_and_mark_beams(*cast.geometry_arguments(), observed, predicted, coverage, 0.5, stats, buffer,
                                     *cast.output_arguments())

@@ -152,6 +152,7 @@ class SenseExpoTourPolicy(ExplorationPolicy):
         self._gains_prediction_count = -1
         self._flood_owner: np.ndarray | None = None
         self._flood_labels: dict[int, int] = {}
+        self._flood_probabilities: np.ndarray | None = None
         self._planned_step = -(10**9)
         self.last_plan: TourPlan | None = None
         self._route_nodes: list[int] = []
@@ -218,13 +219,14 @@ class SenseExpoTourPolicy(ExplorationPolicy):
         robot_costs = pooled_path_costs_m(pooled, pool, res, view.robot_cell, [c.viewpoint_rc for c in live])
         reachable = sorted((cost, c.key) for cost, c in zip(robot_costs, live) if np.isfinite(cost))
         nodes = [key for _, key in reachable[: cfg.max_tour_viewpoints]]
+        robot_cost = {key: cost for cost, key in reachable}
         gains = np.concatenate(([0.0], [clusters[k].gain_m2 for k in nodes]))
         signature = {k: clusters[k].viewpoint_rc for k in nodes}
         previous = self.last_plan
         if previous is not None and signature == self._route_signature and np.all(
                 np.abs(gains - self._route_gains) <= cfg.replan_gain_change * np.maximum(self._route_gains, 1.0)):
             # Nothing changed materially: keep the order, with the robot's current costs.
-            self._route_costs[0, 1:] = self._route_costs[1:, 0] = [dict((k, c) for c, k in reachable)[k] for k in nodes]
+            self._route_costs[0, 1:] = self._route_costs[1:, 0] = [robot_cost[k] for k in nodes]
             index = {k: i + 1 for i, k in enumerate(nodes)}
             order = np.array([index[k] for k in previous.keys], dtype=np.int64)
             self.last_plan = TourPlan(previous.keys, route_objective(self._route_costs, order, self._route_gains, cfg.finish_weight),
@@ -232,7 +234,7 @@ class SenseExpoTourPolicy(ExplorationPolicy):
             self._planned_step = view.step
             return self.last_plan
         self._refresh_costs(view, pooled, pool, nodes)
-        costs = self._matrix(nodes, {key: cost for cost, key in reachable}, view)
+        costs = self._matrix(nodes, robot_cost, view)
         self._route_nodes, self._route_costs, self._route_gains, self._route_signature = nodes, costs, gains, signature
         if nodes:
             order = open_tour_order(costs, runs=cfg.lkh_runs)
@@ -345,7 +347,7 @@ class SenseExpoTourPolicy(ExplorationPolicy):
         half = max(self.config.viewpoint_targets // 2, 1)
         members = cluster.members_rc[:: max(cluster.size_cells // half, 1)][:half]
         parts, weights = [members], [np.ones(len(members))]
-        owner = getattr(self, "_flood_owner", None)
+        owner = self._flood_owner
         label = self._flood_labels.get(cluster.key) if owner is not None else None
         if label is not None:
             flat = np.flatnonzero(owner.ravel() == label)
