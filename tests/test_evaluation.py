@@ -318,3 +318,33 @@ def test_failed_episodes_are_kept_as_failures_left_out_of_the_tables_and_retried
     retried = evaluate(policies, maps, "published", [0, 1], config, retry_errors=True)
     assert retried.resume.retried_errors == 2 and retried.resume.reused == 2
     assert all(e.termination == "error" for e in retried.episodes if e.key.policy == "raising")
+
+
+def test_the_code_fingerprint_follows_the_package_files_not_the_repository_commit(tmp_path):
+    """A commit that touches only docs keeps the package identity (a long benchmark resumes across it);
+    an uncommitted or committed change to a package file changes it."""
+    from senseexpo_gym.evaluation.fingerprint import package_git_identity
+
+    def git(*args: str) -> None:
+        subprocess.run(["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t", *args], check=True, capture_output=True)
+
+    package, docs = tmp_path / "pkg", tmp_path / "docs"
+    package.mkdir(), docs.mkdir()
+    (package / "module.py").write_text("A = 1\n")
+    (docs / "notes.md").write_text("first\n")
+    git("init", "-q")
+    git("add", "."), git("commit", "-qm", "one")
+    committed = package_git_identity(package)
+    assert committed["package_tree"] and committed["git_diff"] is None
+
+    (docs / "notes.md").write_text("second\n")
+    git("commit", "-qam", "docs only")
+    assert package_git_identity(package) == committed
+
+    (package / "module.py").write_text("A = 2\n")
+    dirty = package_git_identity(package)
+    assert dirty["package_tree"] == committed["package_tree"] and dirty["git_diff"] is not None
+    git("commit", "-qam", "code")
+    changed = package_git_identity(package)
+    assert changed["package_tree"] != committed["package_tree"] and changed["git_diff"] is None
+    assert package_git_identity(Path("/")) == {"package_tree": None, "git_diff": None}  # not a checkout

@@ -3,8 +3,10 @@
 An episode's *provenance* has four parts, each hashed on its own so a resumed run can say which
 one changed:
 
-* ``code``: the package version, and when the package runs from a git checkout the commit and a
-  hash of the uncommitted changes to the package's files (``git diff HEAD``);
+* ``code``: the package version, and when the package runs from a git checkout the git tree hash
+  of the package's committed files and a hash of their uncommitted changes (``git diff HEAD``):
+  a commit that touches only docs, tests or benchmarks leaves it unchanged, so a long benchmark
+  resumes across such commits, while any change to the package's code invalidates its episodes;
 * ``env``: the full :class:`~senseexpo_gym.envs.config.ExplorationConfig` the env id and overrides
   build (preset defaults included, so a changed default counts);
 * ``policy``: the policy name, its full config (defaults included) and the content SHA-256 of
@@ -42,23 +44,42 @@ def short_hash(value: Any) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-@functools.lru_cache(maxsize=1)
-def code_identity() -> dict[str, Any]:
-    """Package version, and the git commit plus a hash of uncommitted package changes when run from a checkout."""
-    from senseexpo_gym import __version__
+def package_git_identity(package_dir: Path) -> dict[str, str | None]:
+    """``package_tree``: the git tree hash of ``package_dir``'s committed files (``git rev-parse HEAD:<dir>``), and
+    ``git_diff``: a hash of their uncommitted changes; both None outside a git checkout.
 
-    package_dir = Path(__file__).resolve().parents[1]
-    identity: dict[str, Any] = {"package_version": __version__, "git_commit": None, "git_diff": None}
+    Commits elsewhere in the repository leave both unchanged.
+    """
+    identity: dict[str, str | None] = {"package_tree": None, "git_diff": None}
     try:
-        commit = subprocess.run(["git", "-C", str(package_dir), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
-        if commit.returncode == 0:
-            diff = subprocess.run(["git", "-C", str(package_dir), "diff", "HEAD", "--", str(package_dir)],
+        tree = subprocess.run(["git", "-C", str(package_dir), "rev-parse", "HEAD:./"], capture_output=True, text=True, timeout=10)
+        if tree.returncode == 0:
+            diff = subprocess.run(["git", "-C", str(package_dir), "diff", "HEAD", "--", "."],
                                   capture_output=True, timeout=30)
-            identity["git_commit"] = commit.stdout.strip()
+            identity["package_tree"] = tree.stdout.strip()
             identity["git_diff"] = hashlib.sha256(diff.stdout).hexdigest()[:16] if diff.stdout else None
     except (OSError, subprocess.SubprocessError):  # no git on this machine: the version alone identifies the code
         pass
     return identity
+
+
+@functools.lru_cache(maxsize=1)
+def code_identity() -> dict[str, Any]:
+    """Package version plus :func:`package_git_identity` of the installed package."""
+    from senseexpo_gym import __version__
+
+    return {"package_version": __version__, **package_git_identity(Path(__file__).resolve().parents[1])}
+
+
+@functools.lru_cache(maxsize=1)
+def git_commit() -> str | None:
+    """The checkout's commit (for reports only: the fingerprint uses :func:`code_identity`'s package tree)."""
+    package_dir = Path(__file__).resolve().parents[1]
+    try:
+        commit = subprocess.run(["git", "-C", str(package_dir), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return commit.stdout.strip() if commit.returncode == 0 else None
 
 
 def checkpoint_files(spec: Any) -> list[Path]:
@@ -148,12 +169,13 @@ def changed_parts(stored: Mapping[str, str] | None, current: Mapping[str, str]) 
 def describe_code() -> str:
     """One line naming the code identity (for the CLI's resume report)."""
     identity = code_identity()
-    commit = identity["git_commit"][:10] if identity["git_commit"] else "no git"
+    commit = git_commit()
+    where = f"commit {commit[:10]}, package tree {identity['package_tree'][:10]}" if commit and identity["package_tree"] else "no git"
     dirty = f" + uncommitted changes {identity['git_diff']}" if identity["git_diff"] else ""
-    return f"senseexpo_gym {identity['package_version']} ({commit}{dirty})"
+    return f"senseexpo_gym {identity['package_version']} ({where}{dirty})"
 
 
 __all__ = [
-    "PARTS", "short_hash", "code_identity", "checkpoint_files", "file_sha256", "checkpoint_hashes", "policy_identity",
+    "PARTS", "short_hash", "code_identity", "package_git_identity", "git_commit", "checkpoint_files", "file_sha256", "checkpoint_hashes", "policy_identity",
     "provenance", "episode_fingerprint", "changed_parts", "describe_code",
 ]
