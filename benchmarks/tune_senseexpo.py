@@ -1,7 +1,8 @@
 """Tune the SenseExpo planner's free parameters on TRAINING maps only and print a sensitivity table.
 
 Maps: a seeded subset of the KTH XML training floors (``loaders.kth_xml_training_floors()``:
-never a ``kth/grids`` test floor) and procedural floor plans, each from seeded random starts.
+never one of the fixed test floors of ``loaders.splits``, checked again by ``loaders.refuse_test_maps``)
+and procedural floor plans, each from seeded random starts.
 Every configuration runs through the one evaluation loop (``senseexpo_gym.evaluation.evaluate``)
 beside nearest frontier on the same (map, start, seed) episodes, so every figure is a paired
 ratio measured in the same run. One parameter is varied at a time around the base
@@ -29,7 +30,8 @@ import numpy as np
 from senseexpo_gym.atomic import atomic_write_bytes
 from senseexpo_gym.evaluation.results import EvaluationResult
 from senseexpo_gym.evaluation.runner import EvaluationConfig, MapSpec, PolicySpec, evaluate, procedural_maps
-from senseexpo_gym.loaders import kth_xml_training_floors
+from senseexpo_gym.errors import ConfigError
+from senseexpo_gym.loaders import kth_xml_training_floors, refuse_test_maps
 from senseexpo_gym.policies import ExplorationPolicy, make_policy
 
 #: The configuration every sweep varies around, spelled out in full so that a later change of a
@@ -75,9 +77,11 @@ def configurations(only: list[str] | None, with_algorithm1: bool = True) -> dict
     return configs
 
 
-def training_maps(floors: int, procedural: int, seed: int) -> list[MapSpec]:
-    """A seeded subset of the KTH XML training floors (random starts) plus procedural offices and houses."""
-    all_floors = kth_xml_training_floors()
+def training_maps(floors: int, procedural: int, seed: int, data_root: str | None = None) -> list[MapSpec]:
+    """A seeded subset of the KTH XML training floors (random starts) plus procedural offices and houses; never a test floor."""
+    all_floors = refuse_test_maps(kth_xml_training_floors(data_root), "tuning maps", data_root)
+    if floors and not all_floors:
+        raise ConfigError(f"tuning maps: no KTH XML training floor under the data root {data_root or '($SENSEEXPO_DATA)'}")
     rng = np.random.default_rng(seed)
     chosen = [all_floors[i] for i in sorted(rng.choice(len(all_floors), size=min(floors, len(all_floors)), replace=False))]
     maps = [MapSpec(p.stem, "kth-xml-train", {"map_source": "file", "map_path": str(p), "start_mode": "random"}) for p in chosen]
@@ -164,9 +168,10 @@ def main(argv: list[str] | None = None) -> int:
                              "without checking their fingerprints, and run only the --env-sweep / --predictors groups")
     parser.add_argument("--skip-algorithm1", action="store_true", help="do not run the paper's Algorithm 1 beside the sweep")
     parser.add_argument("--out", default="runs/tune-senseexpo")
+    parser.add_argument("--data-root", default=None, help="folder holding kth/ (default: $SENSEEXPO_DATA or ../shared/maps)")
     args = parser.parse_args(argv)
 
-    maps = training_maps(args.floors, args.procedural, args.map_seed)[: args.first_maps]
+    maps = training_maps(args.floors, args.procedural, args.map_seed, args.data_root)[: args.first_maps]
     configs = configurations(args.only, with_algorithm1=not args.skip_algorithm1)
 
     def run(env_overrides: dict[str, Any], named: dict[str, dict[str, Any]], folder: str, with_reference: bool):

@@ -1,7 +1,7 @@
 """Tune the SenseExpo tour planner on TRAINING maps only and write its sensitivity table.
 
 Maps: a seeded subset of the KTH XML training floors (``loaders.kth_xml_training_floors()``:
-never a ``kth/grids`` test floor) and procedural floor plans, from seeded random starts
+never one of the fixed test floors of ``loaders.splits``) and procedural floor plans, from seeded random starts
 (:func:`tune_senseexpo.training_maps`). Every configuration runs through the one evaluation loop
 beside nearest frontier and the greedy SenseExpo planner on the same (map, start, seed) episodes,
 so every figure is a paired ratio measured in this run; nothing is reused from another commit.
@@ -113,10 +113,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--out", default="runs/tune-tour")
     parser.add_argument("--doc", default=None, help="also write the table here (e.g. docs/results/tour/tuning_sensitivity.md)")
+    parser.add_argument("--data-root", default=None, help="folder holding kth/ (default: $SENSEEXPO_DATA or ../shared/maps)")
     args = parser.parse_args(argv)
 
     started = time.perf_counter()
-    maps = training_maps(args.floors, args.procedural, args.map_seed)
+    maps = training_maps(args.floors, args.procedural, args.map_seed, args.data_root)
     configs = {"base": dict(BASE)} if args.only == [] else configurations(args.only)
 
     def run(predictor: str, named: dict[str, dict[str, Any]], folder: str, references: bool = True):

@@ -100,7 +100,7 @@ CASES = [
     ("senseexpo-dataset", ["--split", "houseexpo", "--samples", "2", "--data-root", "/no/such/dir"], "data root /no/such/dir is not a folder"),
     ("senseexpo-dataset", ["--split", "houseexpo", "--samples", "2", "--data-root", "{png}"], "data root {png} is not a folder"),
     ("senseexpo-dataset", ["--split", "houseexpo", "--samples", "2", "--data-root", "{no_maps}"], "collection 'houseexpo': no *.png under {no_maps}"),
-    ("senseexpo-dataset", ["--split", "train", "--samples", "2", "--data-root", "{empty}"], "collection 'kth': folder {empty}"),
+    ("senseexpo-dataset", ["--split", "train", "--samples", "2", "--data-root", "{empty}"], "collection 'kth-xml': folder {empty}/kth/xml not found"),
     ("senseexpo-dataset", ["--split", "houseexpo", "--samples", "2", "--data-root", "{maps}", "--floor-subset", "3"], "floor subset '3' must be K/N"),
     ("senseexpo-dataset", ["--split", "houseexpo", "--samples", "2", "--data-root", "{maps}", "--out", "{png_as_pt}"], "output folder {png_as_pt} is a file"),
     ("senseexpo-dataset", ["--split", "houseexpo", "--samples", "0", "--data-root", "{maps}", "--out", "{out}"], "samples must be an int >= 1, got 0"),

@@ -41,17 +41,22 @@ from senseexpo_gym.loaders.collections import (
 from senseexpo_gym.loaders.houseexpo import HOUSEEXPO_PNG_FOLDER, load_houseexpo_json, load_houseexpo_png
 from senseexpo_gym.loaders.raster import load_grid_archive, load_raster, save_grid_archive, save_raster
 from senseexpo_gym.loaders.ros_map import load_ros_map, save_ros_map
+from senseexpo_gym.loaders.splits import KTH_TEST_FLOORS, floor_id, is_test_floor, refuse_test_maps
 
 __all__ = [
     "COLLECTIONS",
+    "KTH_TEST_FLOORS",
     "MAP_FORMATS",
     "data_root",
     "detect_map_format",
+    "floor_id",
+    "is_test_floor",
     "kth_xml_training_floors",
     "list_collection",
     "load_collection",
     "load_collection_map",
     "load_map",
+    "refuse_test_maps",
     "save_map",
 ]
 

@@ -2,7 +2,8 @@
 
 Collections (paths relative to the data root):
 
-* ``kth``: the MapEx KTH floors, one folder ``kth/grids/<id>/`` each (the exploration test floors);
+* ``kth``: the MapEx KTH floors, one folder ``kth/grids/<id>/`` each (the exploration test floors;
+  which floors are test floors is fixed in :mod:`senseexpo_gym.loaders.splits`, not read from here);
 * ``kth-xml``: every ``kth/xml/**/*.xml`` floor plan, de-duplicated by identical bytes
   (9 files are filed twice under two building folders; the first path in sorted order is kept);
 * ``houseexpo``: the ``houseexpo/png_100px_per_m/*.png`` renderings; ``houseexpo-json``: ``houseexpo/json/*.json``;
@@ -22,6 +23,7 @@ from typing import Iterator
 
 from senseexpo_gym.core.grid import OccupancyGrid
 from senseexpo_gym.errors import ConfigError, MapNotFoundError
+from senseexpo_gym.loaders.splits import without_test_floors
 
 DATA_ENV_VAR = "SENSEEXPO_DATA"
 _REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -139,7 +141,10 @@ def load_collection(name: str, root: str | os.PathLike | None = None, resolution
 
 
 def kth_xml_training_floors(root: str | os.PathLike | None = None) -> list[Path]:
-    """The ``kth-xml`` floors a predictor may train on: those whose name matches no test floor folder under ``kth/grids/``."""
+    """The ``kth-xml`` floors a predictor may train on: every one that is no test floor (:mod:`senseexpo_gym.loaders.splits`).
+
+    The test floors are the fixed :data:`~senseexpo_gym.loaders.splits.KTH_TEST_FLOORS` (plus any other
+    ``kth/grids`` folder of this data root), so a data root without ``kth/grids`` leaves them out too.
+    """
     base = data_root(root)
-    test_floor_names = {p.name for p in list_collection("kth", base)}
-    return [p for p in list_collection("kth-xml", base) if p.stem not in test_floor_names]
+    return without_test_floors(list_collection("kth-xml", base), base)

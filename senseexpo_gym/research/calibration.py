@@ -281,9 +281,15 @@ def collect_unobserved_logits(predictor: Any, windows: np.ndarray, labels: np.nd
 
 
 def fit_predictor_temperature(predictor: Any, data_dir: str | os.PathLike, limit: int | None = None, chunk_samples: int = 64) -> TemperatureFit:
-    """Fit the temperature of a :class:`TorchPredictor` on the unobserved cells of a dataset folder (its own temperature ignored)."""
+    """Fit the temperature of a :class:`TorchPredictor` on the unobserved cells of a dataset folder (its own temperature ignored).
+
+    A dataset that may hold test floors is refused (:func:`senseexpo_gym.research.dataset.refuse_test_floors`).
+    """
+    from senseexpo_gym.research.dataset import refuse_test_floors
+
     if not hasattr(predictor, "predict_logits"):
         raise PredictorError(f"predictor {getattr(predictor, 'name', predictor)!r} exposes no logits; temperature scaling needs a TorchPredictor")
+    refuse_test_floors(data_dir, "fitting temperatures")
     logits, labels = [], []
     for windows, window_labels in _dataset_chunks(data_dir, limit, chunk_samples):
         z, y = collect_unobserved_logits(predictor, windows, window_labels)

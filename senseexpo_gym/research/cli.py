@@ -286,8 +286,8 @@ def eval_main(argv: Sequence[str] | None = None) -> int:
                         help="instead of Table I: ECE / NLL / Brier / share of cells in the planner's 0.10-0.90 band over the unobserved cells, "
                              "plus PSNR / SSIM, and a reliability-diagram PNG")
     parser.add_argument("--fit-data", type=Path, default=None,
-                        help="with --calibration: a VALIDATION dataset (training floors, e.g. kth-val) to fit each torch predictor's "
-                             "temperature on; adds a '<predictor> @ T fitted' row")
+                        help="with --calibration: a VALIDATION dataset (training floors, e.g. kth-val; one drawn from test floors is "
+                             "refused) to fit each torch predictor's temperature on; adds a '<predictor> @ T fitted' row")
     parser.add_argument("--fit-limit", type=int, default=None, help="with --fit-data: use only its first N samples")
     parser.add_argument("--bins", type=int, default=15, help="with --calibration: equal-width probability bins of ECE and the diagram")
     parser.add_argument("--reliability-figure", type=Path, default=None,
@@ -350,13 +350,13 @@ def _calibration_report(args: argparse.Namespace) -> int:
     """``senseexpo-eval-predictor --calibration``: the calibration table, ``PREFIX.{md,csv,json}`` and the reliability PNG."""
     from senseexpo_gym.research.calibration import evaluate_calibration, save_reliability_figure
     from senseexpo_gym.research.global_maps import is_global_dataset
-    from senseexpo_gym.research.dataset import read_manifest
+    from senseexpo_gym.research.dataset import read_manifest, refuse_test_floors
 
     if is_global_dataset(args.data):
         return fail(EVAL_PROG, "--calibration needs a local-window dataset (not a --global-maps folder)")
     read_manifest(args.data)
     if args.fit_data is not None:  # read only for torch predictors, after the first has been scored: checked up front
-        read_manifest(args.fit_data)
+        refuse_test_floors(args.fit_data, "fitting temperatures (--fit-data)")
     _check_eval_outputs(args)
     check_predictor_specs(args.checkpoints)
     rows = evaluate_calibration(args.checkpoints, args.data, args.limit, fit_dir=args.fit_data, fit_limit=args.fit_limit, n_bins=args.bins,

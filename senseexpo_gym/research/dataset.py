@@ -14,8 +14,11 @@ public ground truth ``grid``.
   unknown or off the map), 0 = free.
 
 Splits (:data:`SPLITS`): ``train`` = the KTH XML floors that are not test floors
-(:func:`~senseexpo_gym.loaders.kth_xml_training_floors`), ``test`` = the KTH test floors under
-``kth/grids/``, ``houseexpo`` = the HouseExpo PNGs (cross-domain test).
+(:func:`~senseexpo_gym.loaders.kth_xml_training_floors`; the test floors are fixed in
+:mod:`senseexpo_gym.loaders.splits`), ``test`` = the KTH test floors under ``kth/grids/``,
+``houseexpo`` = the HouseExpo PNGs (cross-domain test). Floors are recorded by id
+(:func:`floor_name`); :func:`refuse_test_floors` is the guard training, validation and
+temperature fitting call on a dataset.
 
 Storage (outside the repository; default ``~/.cache/senseexpo_gym/datasets/<name>/``, or
 ``$SENSEEXPO_DATASETS/<name>/``): shards ``shard_00000.npz`` holding ``np.packbits`` of the
@@ -42,7 +45,18 @@ from senseexpo_gym.core.belief import encode_window_into
 from senseexpo_gym.core.frontiers import frontier_regions
 from senseexpo_gym.core.grid import OccupancyGrid
 from senseexpo_gym.core.planner_view import PlannerView
-from senseexpo_gym.errors import ConfigError, MapFormatError, MapNotFoundError, SenseExpoError
+from senseexpo_gym.errors import ConfigError, MapFormatError, MapNotFoundError
+from senseexpo_gym.loaders.splits import (
+    HOUSEEXPO_TEST,
+    KTH_TEST,
+    KTH_TEST_FLOORS,  # re-exported: research.dataset.KTH_TEST_FLOORS predates loaders.splits
+    ROLE_STEMS,
+    floor_id,
+    floor_ids,
+    kth_test_floor_ids,
+    refuse_test_maps,
+    which_test_set_of_id,
+)
 from senseexpo_gym.predictors.oracle import ground_truth_window
 
 DATASET_FORMAT = "senseexpo_gym.predictor_dataset"
@@ -105,9 +119,14 @@ def default_dataset_dir(name: str) -> Path:
 def split_maps(split: str, root: str | os.PathLike | None = None) -> list[Path]:
     """The map paths a split draws from (train: KTH XML training floors; test: KTH test floors; houseexpo: HouseExpo PNGs)."""
     from senseexpo_gym.loaders import kth_xml_training_floors, list_collection
+    from senseexpo_gym.loaders.collections import data_root
 
     if split == "train":
-        return kth_xml_training_floors(root)
+        floors = refuse_test_maps(kth_xml_training_floors(root), "split 'train'", root)
+        if not floors:
+            raise ConfigError(f"split 'train': no KTH XML training floor under {data_root(root) / 'kth' / 'xml'} "
+                              "(every floor there is a test floor)")
+        return floors
     if split == "test":
         return list_collection("kth", root)
     if split == "houseexpo":
@@ -115,38 +134,61 @@ def split_maps(split: str, root: str | os.PathLike | None = None) -> list[Path]:
     raise ConfigError(f"unknown dataset split {split!r}; known: {', '.join(SPLITS)}")
 
 
-#: The 11 KTH test floors (MapEx's test set, ``kth/grids/``), for the training guard when the data is elsewhere.
-KTH_TEST_FLOORS = frozenset({
-    "50010535_PLAN1", "50010535_PLAN2", "50010536_PLAN3", "50015847", "50037764_PLAN1", "50052748",
-    "50052750", "50052751", "50052752", "50052753", "50052754",
-})
+#: Splits whose floors are test floors: a dataset labelled with one is never trained, validated or calibrated on.
+TEST_SPLITS = ("test", "houseexpo")
+#: Manifest fields that list the floors a dataset was drawn from (names, paths, the floors that gave samples).
+FLOOR_LIST_FIELDS = ("floors", "floor_paths", "floors_used")
 
 
-def kth_test_floor_names(root: str | os.PathLike | None = None) -> set[str]:
-    """The KTH test floor names: the folders under ``kth/grids/`` where the data is, and always :data:`KTH_TEST_FLOORS`."""
-    from senseexpo_gym.loaders import list_collection
-
-    try:
-        found = {p.name for p in list_collection("kth", root)}
-    except (SenseExpoError, OSError):  # no data here: the fixed list still guards
-        found = set()
-    return found | set(KTH_TEST_FLOORS)
+def _manifest_floor_lists(manifest: dict[str, Any], data_dir: str | os.PathLike) -> dict[str, list[str]]:
+    """The manifest's floor lists by field (absent ones left out); a :class:`MapFormatError` naming a field that is no list of strings."""
+    lists = {}
+    for field in FLOOR_LIST_FIELDS:
+        value = manifest.get(field)
+        if value is None:
+            continue
+        if not (isinstance(value, list) and all(isinstance(entry, str) for entry in value)):
+            raise MapFormatError(f"dataset {data_dir}: {MANIFEST_NAME} field {field!r} must be a list of floor names, got {value!r:.80}")
+        lists[field] = value
+    return lists
 
 
 def refuse_test_floors(data_dir: str | os.PathLike, purpose: str = "training", root: str | os.PathLike | None = None) -> dict[str, Any]:
-    """The manifest of ``data_dir``, or a :class:`ConfigError` naming the floors when it was drawn from KTH test floors.
+    """The manifest of ``data_dir``, or a :class:`ConfigError` when it may hold test floors (a test figure would be optimistic).
 
-    A dataset is refused when its manifest's split is ``test`` or when any floor it drew
-    samples from is a KTH test floor: a predictor trained or selected on them would make
-    every test-floor figure optimistic.
+    Refused: a manifest whose split is a test split (:data:`TEST_SPLITS`); one listing a KTH test
+    floor or a HouseExpo house, by name or by path (:func:`senseexpo_gym.loaders.splits.floor_ids`,
+    so ``.../50052748/occ_map.npy`` is floor ``50052748``); one without a floor list; and one whose
+    floors are named only by a file role (``occ_map``), which says nothing of which floors they were.
     """
     manifest = read_manifest(data_dir)
-    used = set(manifest.get("floors_used") or manifest.get("floors") or [])
-    leaked = sorted(used & kth_test_floor_names(root))
-    if manifest.get("split") == "test" or leaked:
-        named = ", ".join(leaked) if leaked else ", ".join(sorted(used)[:11])
-        raise ConfigError(f"dataset {data_dir} is drawn from KTH test floors (split {manifest.get('split')!r}; floors: {named}); "
-                          f"refusing it for {purpose}: generate one with 'senseexpo-dataset --split train'")
+    lists = _manifest_floor_lists(manifest, data_dir)
+    refusal = f"refusing it for {purpose}: generate one with 'senseexpo-dataset --split train'"
+    if not (lists.get("floors") or lists.get("floor_paths")):
+        raise ConfigError(f"dataset {data_dir}: {MANIFEST_NAME} has no floor list ('floors' / 'floor_paths'), so nothing shows it holds "
+                          f"no test floor; {refusal}")
+    split = manifest.get("split")
+    kth_ids = kth_test_floor_ids(root)
+    found: dict[str, set[str]] = {}
+    for entry in dict.fromkeys(e for entries in lists.values() for e in entries):
+        for identifier in floor_ids(entry):
+            held_out = which_test_set_of_id(identifier, kth_ids)
+            if held_out is not None:
+                found.setdefault(held_out, set()).add(identifier)
+    if split == "test":
+        found.setdefault(KTH_TEST, set())
+    elif split == "houseexpo":
+        found.setdefault(HOUSEEXPO_TEST, set())
+    if found:
+        named = ", ".join(sorted(set().union(*found.values()))) or ", ".join(sorted(set(lists.get("floors") or lists["floor_paths"]))[:11])
+        what = " and ".join(f"{kind}s" for kind in (KTH_TEST, HOUSEEXPO_TEST) if kind in found)
+        raise ConfigError(f"dataset {data_dir} is drawn from {what} (split {split!r}; floors: {named}); {refusal}")
+    paths = lists.get("floor_paths") or []
+    names = [floor_id(p) for p in paths] if paths else lists["floors"]
+    unnamed = [n or "(empty)" for n in names if not n or n.lower() in ROLE_STEMS]
+    if unnamed:
+        raise ConfigError(f"dataset {data_dir}: {MANIFEST_NAME} names floors only by a file role ({', '.join(sorted(set(unnamed))[:5])}), "
+                          f"not by floor id, so it may hold test floors; {refusal}")
     return manifest
 
 
@@ -171,8 +213,8 @@ def floor_subset(maps: Sequence[Path], subset: str) -> list[Path]:
 
 
 def floor_name(path: Path) -> str:
-    """The floor's name as the test-split rule compares it: a KTH grid folder's name, else the file stem."""
-    return path.name if path.is_dir() else path.stem
+    """The floor's id as the test-split rule compares it (:func:`senseexpo_gym.loaders.splits.floor_id`: never ``occ_map``)."""
+    return floor_id(path)
 
 
 class FrontierSampleDriver:
@@ -296,6 +338,16 @@ def _write_shard(path: Path, windows: np.ndarray, labels: np.ndarray, floors: np
     atomic_write(path, lambda stream: np.savez_compressed(stream, **arrays))
 
 
+def floor_fields(maps: Sequence[Path], sample_counts: Sequence[int]) -> dict[str, Any]:
+    """The manifest's floor fields: ids (:func:`floor_name`), paths, samples per floor, the floors that gave samples."""
+    return {
+        "floors": [floor_name(Path(p)) for p in maps],
+        "floor_paths": [str(p) for p in maps],
+        "floor_sample_counts": [int(c) for c in sample_counts],
+        "floors_used": [floor_name(Path(p)) for p, c in zip(maps, sample_counts, strict=True) if c > 0],
+    }
+
+
 def write_manifest(out_dir: Path, manifest: dict[str, Any]) -> Path:
     """Write ``manifest.json`` into ``out_dir`` atomically."""
     path = out_dir / MANIFEST_NAME
@@ -323,6 +375,8 @@ def generate_dataset(
     maps = [Path(p) for p in maps]
     if not maps:
         raise ConfigError("generate_dataset needs at least one map path")
+    if split == "train":
+        refuse_test_maps(maps, "generate_dataset(split='train')")
     require_int_at_least("samples", samples)
     if not (isinstance(window_cells, int) and window_cells >= 16 and window_cells % 16 == 0):
         raise ConfigError(f"window_cells must be a multiple of 16 (>= 16), got {window_cells!r}")
@@ -372,7 +426,6 @@ def generate_dataset(
                 break
     bar.close()
     elapsed_s = time.perf_counter() - started
-    used = [i for i in range(len(maps)) if per_floor[i] > 0]
     manifest = {
         "format": DATASET_FORMAT,
         "format_version": DATASET_FORMAT_VERSION,
@@ -385,10 +438,7 @@ def generate_dataset(
         "label": "1 = ground truth not free (wall, unknown, off-map), 0 = free",
         "window_channels": ["free", "uncertain", "obstacle"],
         "shards": shards,
-        "floors": [floor_name(p) for p in maps],
-        "floor_paths": [str(p) for p in maps],
-        "floor_sample_counts": [int(c) for c in per_floor],
-        "floors_used": [floor_name(maps[i]) for i in used],
+        **floor_fields(maps, per_floor),
         "unusable_floors": unusable,
         "episodes": episodes,
         "driver": {k: getattr(driver, k) for k in driver.__dataclass_fields__},

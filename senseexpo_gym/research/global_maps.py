@@ -39,6 +39,7 @@ from senseexpo_gym.atomic import atomic_write, atomic_write_bytes
 from senseexpo_gym.core.belief import encode_window_into, fuse_newest_prediction, window_bounds
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN
 from senseexpo_gym.errors import ConfigError, MapFormatError
+from senseexpo_gym.loaders.splits import refuse_test_maps
 from senseexpo_gym.predictors.base import Predictor
 from senseexpo_gym.research.dataset import (
     MANIFEST_NAME,
@@ -96,6 +97,8 @@ def generate_global_dataset(
     maps = [Path(p) for p in maps]
     if not maps:
         raise ConfigError("generate_global_dataset needs at least one map path")
+    if split == "train":
+        refuse_test_maps(maps, "generate_global_dataset(split='train')")
     require_int_at_least("episodes_per_map", episodes_per_map)
     require_int_at_least("predict_every_steps", predict_every_steps)
     try:

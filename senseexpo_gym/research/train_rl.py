@@ -180,7 +180,19 @@ def parse_maps(maps: str) -> tuple[str | None, str | None]:
         if preset not in FLOOR_PLAN_PRESETS:
             raise ConfigError(f"--maps {maps}: unknown procedural preset {preset!r}; known: {', '.join(sorted(FLOOR_PLAN_PRESETS))}")
         return None, preset
+    from senseexpo_gym.loaders import refuse_test_maps
+
+    refuse_test_maps([maps], "--maps")  # a test floor given as a path is named as one
     raise ConfigError(f"--maps {maps!r}: must be procedural[:PRESET], kth-train (KTH XML training floors) or mixed")
+
+
+def check_training_maps(config: RLTrainConfig) -> None:
+    """List the run's training floors now (``--maps kth-train`` / ``mixed``), so none, or a test floor among them, is refused before any work."""
+    from senseexpo_gym.rl.map_pool import training_map_groups
+
+    training_maps, _ = parse_maps(config.maps)
+    if training_maps is not None:
+        training_map_groups(training_maps)
 
 
 def env_settings(config: RLTrainConfig) -> dict[str, Any]:
@@ -432,6 +444,7 @@ def train_rl(config: RLTrainConfig) -> RLTrainResult:
 
     cls = algorithm_class(config.algo)  # sb3-contrib missing: refused before any work
     check_predictor_specs([config.predictor])
+    check_training_maps(config)
     out = require_writable_folder(Path(config.out), "output folder")
     if (out / CHECKPOINTS).is_dir():  # a killed writer's temp files (never a half-written checkpoint)
         remove_stale_temp_files(out / CHECKPOINTS)

@@ -6,7 +6,8 @@
 
 * ``training_maps=None``: the single map source of the env keyword arguments (procedural by default);
 * ``"kth-train"``: a floor drawn uniformly from :func:`senseexpo_gym.loaders.kth_xml_training_floors`,
-  the KTH XML floors whose name matches no test floor under ``kth/grids`` (never a test floor);
+  the KTH XML floors that are no test floor (the fixed list of :mod:`senseexpo_gym.loaders.splits`,
+  whatever the data root holds), checked again by :func:`~senseexpo_gym.loaders.refuse_test_maps`;
 * ``"mixed"``: a procedural floor or a KTH training floor, each with probability 1/2.
 
 A floor that cannot be explored (its file is refused by the loader, e.g. the one KTH XML training
@@ -40,10 +41,10 @@ def training_map_groups(training_maps: str | None, data_root: str | None = None)
         return [[{}]]
     if training_maps not in TRAINING_MAPS:
         raise ConfigError(f"training_maps = {training_maps!r}: must be None or one of {TRAINING_MAPS}")
-    from senseexpo_gym.loaders import kth_xml_training_floors
+    from senseexpo_gym.loaders import kth_xml_training_floors, refuse_test_maps
     from senseexpo_gym.loaders.collections import data_root as resolve_data_root
 
-    floors = kth_xml_training_floors(data_root)
+    floors = refuse_test_maps(kth_xml_training_floors(data_root), f"training_maps = {training_maps!r}", data_root)
     if not floors:
         raise ConfigError(f"training_maps = {training_maps!r}: no KTH XML training floor under {resolve_data_root(data_root) / 'kth' / 'xml'}")
     kth = [{"map_source": "file", "map_path": str(path)} for path in floors]
