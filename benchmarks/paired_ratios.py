@@ -8,7 +8,10 @@ the per-episode ratio T(policy) / T(reference) to reach the coverage level, coun
     python benchmarks/paired_ratios.py docs/results/real_floors/summaries.csv docs/results/real_floors/summaries_learned.csv \\
         --dataset kth --reference nearest_frontier --policies learned_frontier@senseexpo-s-bce senseexpo_frontier@senseexpo-s-bce mapex_ensemble
 
-A policy found in several files is taken from the last file that has it.
+A run (a policy name with the predictors ``summaries.csv`` names, and their checkpoints' content hashes) found in
+several files is taken from the last file that has it; one policy name run with different predictors stays apart,
+each run relabelled ``name@<env predictor>`` (:func:`senseexpo_gym.evaluation.results.merge_summary_rows`; files
+written before the predictor columns count as one run per policy name, as before).
 """
 
 from __future__ import annotations
@@ -19,24 +22,24 @@ import statistics
 import sys
 from pathlib import Path
 
+from senseexpo_gym.evaluation.results import merge_summary_rows
+
 LEVELS = (50, 60, 70, 80, 90)
 
 
 def load_rows(paths: list[str], dataset: str | None) -> dict[str, dict[tuple, dict]]:
-    """{policy: {(dataset, map, start, seed): row}}, later files replacing a policy's rows from earlier ones."""
-    by_policy: dict[str, dict[tuple, dict]] = {}
+    """{policy label: {(dataset, map, start, seed): row}}, a later file replacing a run's rows from earlier ones."""
+    tables = []
     for path in paths:
         with open(path, newline="") as stream:
             rows = list(csv.DictReader(stream))
         missing = {"policy", "map", "dataset", "start", "seed", "steps"} - set(rows[0] if rows else {})
         if missing:
             raise SystemExit(f"{path}: not a summaries.csv (missing columns {sorted(missing)})")
-        fresh: dict[str, dict[tuple, dict]] = {}
-        for row in rows:
-            if dataset and row["dataset"] != dataset:
-                continue
-            fresh.setdefault(row["policy"], {})[(row["dataset"], row["map"], row["start"], row["seed"])] = row
-        by_policy.update(fresh)
+        tables.append([row for row in rows if not dataset or row["dataset"] == dataset])
+    by_policy: dict[str, dict[tuple, dict]] = {}
+    for row in merge_summary_rows(tables):
+        by_policy.setdefault(row["policy"], {})[(row["dataset"], row["map"], row["start"], row["seed"])] = row
     return by_policy
 
 

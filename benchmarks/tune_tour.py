@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from senseexpo_gym.atomic import atomic_write_bytes
+from senseexpo_gym.evaluation.predictor_identity import benchmark_policy_name, with_predictor_suffix
 from senseexpo_gym.evaluation.runner import EvaluationConfig, PolicySpec, evaluate
 from senseexpo_gym.policies.known_map_tour import CEILING_VARIANTS
 from senseexpo_gym.policies import ExplorationPolicy, make_policy
@@ -129,16 +130,19 @@ def main(argv: list[str] | None = None) -> int:
                                   out_dir=str(Path(args.out) / folder))
         return evaluate(policies, maps, starts=[None], seeds=args.seeds, config=config)
 
+    # The evaluation loop stores an episode with a benchmark-only predictor (oracle-map) as policy@predictor.
     sweep = run(args.predictor, configs, f"predictor-{Path(args.predictor).stem}")
+    reference = benchmark_policy_name(REFERENCE, [args.predictor])
+    swept = [*CEILINGS, GREEDY, *(f"tour[{n}]" for n in configs)]
     sections = [table(f"Tour parameters (env predictor {args.predictor}); paired mean T / nearest frontier's T",
-                      [paired_row(sweep.episodes, name) for name in (*CEILINGS, GREEDY)] + [paired_row(sweep.episodes, f"tour[{n}]") for n in configs])]
+                      [paired_row(sweep.episodes, benchmark_policy_name(name, [args.predictor]), reference) for name in swept])]
     for predictor in args.predictors:
         group = sweep if predictor == args.predictor else run(predictor, {"base": dict(BASE)}, f"predictor-{Path(predictor).stem}",
                                                               references=False)
-        episodes = [*(e for e in sweep.episodes if e.key.policy == REFERENCE), *group.episodes]
-        rows = [paired_row(episodes, GREEDY), paired_row(episodes, "tour[base]")]
+        episodes = [*(e for e in sweep.episodes if e.key.policy == reference), *group.episodes]
+        rows = [paired_row(episodes, benchmark_policy_name(name, [predictor]), reference) for name in (GREEDY, "tour[base]")]
         for row in rows:
-            row["policy"] = f"{row['policy']}@{predictor}"
+            row["policy"] = with_predictor_suffix(row["policy"], predictor)
         sections.append(table(f"Env predictor {predictor} (nearest frontier ignores it)", rows))
     lines = [f"# Tour planner sensitivity on training maps", "",
              f"{len(maps)} maps ({', '.join(m.name for m in maps)}) x seeds {args.seeds}, random starts, cap {args.max_steps} steps; "

@@ -13,7 +13,9 @@ Re-running with the same ``--out`` resumes: an episode whose fingerprint still m
 env and policy configs, checkpoint contents, start, seed) is loaded, not recomputed; the rest is
 recomputed and the CLI says how many and which part changed, whichever ``--backend`` ran them.
 Failed episodes are kept as failures (left out of every table) unless ``--retry-errors``; any
-failure makes the exit status 1.
+failure makes the exit status 1. With a benchmark-only predictor (``--predictor oracle`` or
+``oracle-map``) every policy's name carries it (``senseexpo_frontier@oracle``); ``summaries.csv``
+names every episode's env and policy predictors and their checkpoints' content hashes.
 """
 
 from __future__ import annotations
@@ -30,7 +32,9 @@ from senseexpo_gym.evaluation.executor import BACKENDS, RAY_INSTALL_HINT, check_
 from senseexpo_gym.evaluation.fingerprint import describe_code
 from senseexpo_gym.evaluation.learned import is_rl_policy, policy_spec
 from senseexpo_gym.evaluation.plots import plot_all
-from senseexpo_gym.evaluation.runner import EvaluationConfig, MapSpec, PolicySpec, env_config_for, evaluate, parse_map_spec, procedural_maps
+from senseexpo_gym.evaluation.runner import (
+    EvaluationConfig, MapSpec, PolicySpec, env_config_for, episode_policy_name, evaluate, parse_map_spec, procedural_maps,
+)
 from senseexpo_gym.policies import POLICY_NAMES
 
 PROG = "senseexpo-bench"
@@ -229,9 +233,11 @@ def run_benchmark(args: argparse.Namespace) -> int:
     # MapEx's planner predictor (--mapex-predictor) under whatever a sweep point sets itself.
     policies = [dataclasses.replace(spec, overrides={**mapex, **spec.overrides}) if spec.registered_name == "mapex" and mapex else spec
                 for spec in policies]
+    # A benchmark-only env predictor marks every policy's name (nearest_frontier@oracle): --reference names the spec.
+    reference = next((episode_policy_name(spec, env_predictor) for spec in policies if spec.name == args.reference), None)
     result = evaluate(policies, maps, args.starts if args.starts else "published", seeds, config, retry_errors=args.retry_errors)
     traces, summaries = result.write_csv(out)
-    _, table = result.write_ratio_table(out, args.reference)
+    _, table = result.write_ratio_table(out, reference)
     figures = plot_all(result, out)
     errors = [e for e in result.episodes if e.termination == "error"]
     print(table.read_text())

@@ -260,7 +260,7 @@ def failed_record(job: "EpisodeJob", exc: BaseException) -> "EpisodeRecord":
     error = cause if isinstance(cause, BaseException) else exc
     message = " ".join(str(error).split()) or "(no message)"
     return EpisodeRecord(job.key, job.fingerprint, "error", job.max_steps, {c: [] for c in TRACE_COLUMNS},
-                         f"{type(error).__name__}: {message}", provenance=dict(job.provenance))
+                         f"{type(error).__name__}: {message}", provenance=dict(job.provenance), predictors=job.predictors)
 
 
 __all__ = [

@@ -7,6 +7,8 @@ Schema (``SCHEMA_VERSION`` = 2), one file ``<out>/episodes/<episode_id>.json`` p
       "key": {"policy": str, "map": str, "dataset": str, "start": int | null, "seed": int},
       "fingerprint": str,          # hash of everything that defines the episode (resume check)
       "provenance": {"code": str, "env": str, "policy": str, "checkpoints": str},  # the fingerprint's part hashes
+      "predictors": {"env_predictor": str, "env_predictor_sha256": str,       # what the env and the policy predicted
+                     "policy_predictors": str, "policy_predictors_sha256": str},  # with (PREDICTOR_COLUMNS)
       "termination": str,          # one of TERMINATIONS
       "error": str | null,         # "ExceptionType: message" when termination == "error"
       "max_steps": int,
@@ -24,6 +26,12 @@ Version 2 (schema 1 had ``predicted_coverage``, now ``map_coverage``) adds map a
 map coverage and the time to each map-coverage threshold; files of another version are refused
 with a clear error (:meth:`EpisodeRecord.from_json`, :meth:`EvaluationResult.load`) and rerun by
 :func:`~senseexpo_gym.evaluation.runner.evaluate`.
+
+``predictors`` (see :mod:`senseexpo_gym.evaluation.predictor_identity`) came after version 2 without a version
+change: a file without it still loads, its columns filled from the run's stored ``run.json`` where that names the
+predictor (:meth:`EvaluationResult.load`; hashes stay empty, the file's content then is not known) or from the
+current job when :func:`~senseexpo_gym.evaluation.runner.evaluate` reuses it (the fingerprint match guarantees
+the same predictors and checkpoint contents), else empty.
 
 Terminations: ``exploration_complete`` (the env found no open frontier region, :mod:`senseexpo_gym.core.completion`),
 ``coverage_target`` (the env's coverage target was reached), ``max_steps`` (truncated), ``error`` (the
@@ -59,6 +67,11 @@ COVERAGE_MEASURES = {
 #: Short suffix of each measure in the flattened summary columns (``T_to_50pct_observed`` ...).
 MEASURE_SUFFIX = {"observed_coverage": "observed", "map_coverage": "map"}
 EPISODES_FOLDER = "episodes"
+#: Summary columns naming the predictors of an episode (:mod:`senseexpo_gym.evaluation.predictor_identity`): the env's
+#: predictor and the policy's (its own, else the env's), each with its checkpoint's content SHA-256 ("" when no file).
+PREDICTOR_COLUMNS = ("env_predictor", "env_predictor_sha256", "policy_predictors", "policy_predictors_sha256")
+#: What tells two runs of a policy apart when summaries are merged (:func:`merge_summary_rows`).
+RUN_IDENTITY_COLUMNS = ("policy", *PREDICTOR_COLUMNS)
 
 
 @dataclass(frozen=True)
@@ -124,6 +137,7 @@ class EpisodeRecord:
     error: str | None = None
     summary: EpisodeSummary | None = None
     provenance: dict[str, str] | None = None
+    predictors: dict[str, str] | None = None
 
     def __post_init__(self) -> None:
         if self.termination not in TERMINATIONS:
@@ -137,6 +151,7 @@ class EpisodeRecord:
             "key": asdict(self.key),
             "fingerprint": self.fingerprint,
             "provenance": self.provenance,
+            "predictors": self.predictors,
             "termination": self.termination,
             "error": self.error,
             "max_steps": self.max_steps,
@@ -159,9 +174,19 @@ class EpisodeRecord:
                 error=data.get("error"),
                 summary=EpisodeSummary(**data["summary"]),
                 provenance=data.get("provenance"),
+                predictors=_predictor_fields(data.get("predictors")),
             )
         except (KeyError, TypeError) as exc:
             raise ConfigError(f"{where}: malformed episode record ({exc})") from exc
+
+
+def _predictor_fields(stored: Any) -> dict[str, str] | None:
+    """The stored ``predictors`` of an episode file as :data:`PREDICTOR_COLUMNS` strings (None when absent: an older file)."""
+    if stored is None:
+        return None
+    if not isinstance(stored, dict):
+        raise TypeError(f"'predictors' is {type(stored).__name__}, expected an object")
+    return {column: str(stored.get(column) or "") for column in PREDICTOR_COLUMNS}
 
 
 def summarise(trace: dict[str, list], max_steps: int, thresholds: Sequence[float] = COVERAGE_THRESHOLDS) -> EpisodeSummary:
@@ -260,7 +285,8 @@ class EvaluationResult:
         """Every readable episode file under ``<out_dir>/episodes`` (sorted by episode id).
 
         Raises :class:`ConfigError` when a file holds another schema version (an older run: its
-        tables would silently lose episodes otherwise); unreadable files are skipped.
+        tables would silently lose episodes otherwise); unreadable files are skipped. An older file
+        without ``predictors`` gets them from ``run.json`` when that lists the episode (names only).
         """
         folder = Path(out_dir) / EPISODES_FOLDER
         records = []
@@ -273,9 +299,16 @@ class EvaluationResult:
             if isinstance(data, dict) and data.get("schema_version") != SCHEMA_VERSION:
                 EpisodeRecord.from_json(data, str(path))  # raises the schema error
             records.append(load_episode(path))
-        return cls([r for r in records if r is not None])
+        records = [r for r in records if r is not None]
+        if any(r.predictors is None for r in records):  # older files: what the run's manifest tells
+            listed, env_predictor, policies = _manifest_predictors(Path(out_dir))
+            for record in records:
+                if record.predictors is None and record.key.episode_id in listed:
+                    record.predictors = _predictors_from_manifest(record, env_predictor, policies)
+        return cls(records)
 
     def policies(self) -> list[str]:
+        """The policy names, in the order of the episodes."""
         return _unique(e.key.policy for e in self.episodes)
 
     def datasets(self) -> list[str]:
@@ -291,7 +324,7 @@ class EvaluationResult:
         return rows
 
     def summary_rows(self) -> list[dict[str, Any]]:
-        """One row per episode: key columns, termination, error and the flattened summary.
+        """One row per episode: key columns, the :data:`PREDICTOR_COLUMNS`, termination, error and the flattened summary.
 
         Time to coverage becomes ``T_to_<pct>pct_observed`` (observed coverage) and
         ``T_to_<pct>pct_map`` (map coverage) columns, empty when never reached.
@@ -300,7 +333,9 @@ class EvaluationResult:
         for e in self.episodes:
             summary = asdict(e.summary)
             times = {measure: summary.pop(field_name) for measure, (_, field_name) in COVERAGE_MEASURES.items()}
-            row = {**asdict(e.key), "termination": e.termination, "error": e.error or "", **summary}
+            predictors = e.predictors or {}
+            row = {**asdict(e.key), **{c: predictors.get(c, "") for c in PREDICTOR_COLUMNS},
+                   "termination": e.termination, "error": e.error or "", **summary}
             for measure, time_to in times.items():
                 row.update({f"T_to_{int(round(float(t) * 100))}pct_{MEASURE_SUFFIX[measure]}": v for t, v in time_to.items()})
             rows.append(row)
@@ -321,7 +356,7 @@ class EvaluationResult:
         is the mean over those episodes of T(policy) / T(reference) (episodes where the reference
         took 0 steps are left out of it), so one long episode cannot dominate; ``reduction_pct`` =
         100 * (1 - time_ratio), the paper's "x % less time". ``reference`` defaults to
-        ``nearest_frontier`` when present, else the first policy. Failed episodes (termination
+        ``nearest_frontier`` when present (:func:`default_reference`), else the first policy. Failed episodes (termination
         ``"error"``) are left out of every count and mean; ``errors`` counts them.
         """
         unknown = [m for m in measures if m not in COVERAGE_MEASURES]
@@ -331,7 +366,7 @@ class EvaluationResult:
         if not policies:
             return []
         if reference is None:
-            reference = "nearest_frontier" if "nearest_frontier" in policies else policies[0]
+            reference = default_reference(policies)
         rows = []
         for dataset in self.datasets():
             by_policy = {p: {(e.key.map, e.key.start, e.key.seed): e for e in self.episodes
@@ -411,6 +446,87 @@ class EvaluationResult:
         md_path = out / "time_to_coverage.md"
         atomic_write_bytes(md_path, ("\n".join(lines) + "\n").encode())
         return csv_path, md_path
+
+
+def default_reference(policies: Sequence[str]) -> str:
+    """``nearest_frontier``, else the same marked with its predictor (``nearest_frontier@oracle``), else the first policy."""
+    if "nearest_frontier" in policies:
+        return "nearest_frontier"
+    return next((p for p in policies if p.split("@")[0] == "nearest_frontier"), policies[0])
+
+
+def _manifest_predictors(out_dir: Path) -> tuple[set[str], Any, dict[str, Any]]:
+    """What ``run.json`` (the last run's manifest) tells of its episodes' predictors: its episode ids, the env's
+    predictor override (None when the run left the env's default, which the manifest does not name) and each
+    policy's overrides; nothing when there is no readable manifest."""
+    try:
+        with open(out_dir / "run.json") as f:
+            manifest = json.load(f)
+        return set(map(str, manifest["episodes"])), manifest["config"]["env_overrides"].get("predictor"), dict(manifest["policies"])
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, AttributeError, ValueError):
+        return set(), None, {}
+
+
+def _stored_label(spec: Any) -> str:
+    """A predictor spec as ``run.json`` stored it, as a column value (``;`` joins an ensemble; "" for none stored)."""
+    if spec is None:
+        return ""
+    return ";".join(str(s) for s in spec) if isinstance(spec, list) else str(spec)
+
+
+def _predictors_from_manifest(record: "EpisodeRecord", env_predictor: Any, policies: dict[str, Any]) -> dict[str, str]:
+    """The predictor columns of an older episode file from its run's manifest; hashes empty (the contents then are unknown)."""
+    own = (policies.get(record.key.policy) or {}).get("predictor")
+    return {"env_predictor": _stored_label(env_predictor), "env_predictor_sha256": "",
+            "policy_predictors": _stored_label(own if own is not None else env_predictor), "policy_predictors_sha256": ""}
+
+
+def merge_summary_rows(tables: Iterable[Sequence[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """Rows of several ``summaries.csv`` tables as one table that keeps runs with different predictors apart.
+
+    A *run* is a policy name with its :data:`PREDICTOR_COLUMNS` (predictor names and content hashes; a table
+    written before those columns counts as empty ones). A later table replaces every row of a run found in an
+    earlier one, and only of that run. When one policy name belongs to several runs, each of its rows is
+    relabelled ``name@<env predictor>`` (``+<policy predictors>`` where they differ from the env's, ``unrecorded``
+    for rows without the columns), then ``#<hash prefixes>`` where only the checkpoint contents differ (``#1``,
+    ``#2`` ... where the hashes cannot tell them apart), so no table pairs or averages episodes of different runs
+    under one name. The returned rows are copies.
+    """
+    runs: dict[tuple, list[dict[str, Any]]] = {}
+    for rows in tables:
+        fresh: dict[tuple, list[dict[str, Any]]] = {}
+        for row in rows:
+            full = {**row, **{c: str(row.get(c) or "") for c in PREDICTOR_COLUMNS}}
+            fresh.setdefault(tuple(full[c] for c in RUN_IDENTITY_COLUMNS), []).append(full)
+        runs.update(fresh)
+    counts: dict[str, int] = {}
+    for policy, *_ in runs:
+        counts[policy] = counts.get(policy, 0) + 1
+    labels = {run: run[0] if counts[run[0]] == 1 else _with_predictor_names(run) for run in runs}
+    groups: dict[str, list[tuple]] = {}
+    for run, label in labels.items():
+        groups.setdefault(label, []).append(run)
+    for label, group in groups.items():  # the same names (other checkpoint contents, or a name already so marked)
+        if len(group) > 1:
+            digests = [_hash_prefixes(run) for run in group]
+            distinct = all(digests) and len(set(digests)) == len(digests)
+            for i, run in enumerate(group):
+                labels[run] = f"{label}#{digests[i] if distinct else i + 1}"
+    return [{**row, "policy": labels[run]} for run, rows in runs.items() for row in rows]
+
+
+def _hash_prefixes(run: tuple) -> str:
+    """The first 8 hex digits of a run's env and (where other) policy checkpoint hashes, ``/``-joined ("" without any)."""
+    _, _, env_sha, _, own_sha = run
+    parts = [env_sha[:8]] + ([own_sha[:8]] if own_sha and own_sha != env_sha else [])
+    return "/".join(parts).strip("/")
+
+
+def _with_predictor_names(run: tuple) -> str:
+    """``policy@<env predictor>[+<policy predictors>]`` of a run (``unrecorded`` without the columns), not repeating a mark."""
+    policy, env, _, own, _ = run
+    names = (env or "unrecorded") + ("" if own in ("", env) else f"+{own}")
+    return policy if names in policy.split("@")[1:] else f"{policy}@{names}"
 
 
 def _unique(values: Iterable[str]) -> list[str]:

@@ -10,6 +10,11 @@ episodes in flight; a restarted run loads every finished episode whose fingerpri
 never recomputes it, whichever backend ran it. A policy or env that raises ends only its own
 episode, recorded with termination ``"error"`` and the message.
 
+Names: each episode is stored and tabled under its policy's name, plus ``@<predictor>`` when the env's or the
+policy's predictor is benchmark-only (``@oracle``, ``@oracle-map``: :func:`episode_policy_name`), and its record
+names the env's and the policy's predictors with their checkpoints' content hashes
+(:mod:`senseexpo_gym.evaluation.predictor_identity`), which ``summaries.csv`` carries as columns.
+
 Starts: ``"published"`` (default) runs every published start pose of each map (one env-default
 start for maps without); a list of ints picks published start indices; ``None`` lets the env
 choose (a published pose drawn from the seed, or a random free pose).
@@ -31,6 +36,7 @@ from senseexpo_gym.atomic import remove_stale_temp_files
 from senseexpo_gym.errors import ConfigError
 from senseexpo_gym.evaluation.executor import EpisodeExecutor, check_backend, make_executor
 from senseexpo_gym.evaluation.fingerprint import changed_parts, episode_fingerprint, policy_identity, provenance
+from senseexpo_gym.evaluation.predictor_identity import benchmark_policy_name, predictor_columns
 from senseexpo_gym.evaluation.results import (
     EPISODES_FOLDER, TRACE_COLUMNS, EpisodeKey, EpisodeRecord, EvaluationResult, ResumeReport, episode_path, load_episode, save_episode,
 )
@@ -128,6 +134,7 @@ class EpisodeJob:
     fingerprint: str
     out_dir: str | None
     provenance: dict[str, str] = field(default_factory=dict)
+    predictors: dict[str, str] | None = None
 
 
 # ---------------------------------------------------------------------- map specs
@@ -239,6 +246,8 @@ def evaluate(
             todo.append(job)
         else:
             report.reused += 1
+            if record.predictors is None:  # an older file: the fingerprint match vouches for the job's predictors
+                record.predictors = job.predictors
             finished[job.key.episode_id] = record
     executor = make_executor(config.backend, config.workers, config.address) if todo else None
     for record in _run_jobs(todo, config, executor, already_done=len(finished)):
@@ -265,12 +274,20 @@ def _jobs(policies: list[PolicySpec], maps: list[MapSpec], starts: Sequence[int 
             factory = getattr(policy.factory, "__qualname__", None) if policy.factory is not None else None
             identity = policy_identity(policy.registered_name, policy.overrides, factory)
             parts = provenance(env_config, identity, [env_config.predictor, policy.overrides.get("predictor")])
+            predictors = predictor_columns(env_config.predictor, policy.overrides.get("predictor"))
+            name = episode_policy_name(policy, env_config.predictor)
             for start in map_starts:
                 for seed in seeds:
-                    key = EpisodeKey(policy.name, map_spec.name, map_spec.dataset, start, seed)
+                    key = EpisodeKey(name, map_spec.name, map_spec.dataset, start, seed)
                     jobs.append(EpisodeJob(key, config.env_id, env_kwargs, policy, config.max_steps,
-                                           episode_fingerprint(parts, start, seed), config.out_dir, parts))
+                                           episode_fingerprint(parts, start, seed), config.out_dir, parts, predictors))
     return jobs
+
+
+def episode_policy_name(policy: PolicySpec, env_predictor: Any) -> str:
+    """The policy name an episode is stored and tabled under: ``policy.name`` plus ``@<predictor>`` for a benchmark-only
+    env or policy predictor (:func:`~senseexpo_gym.evaluation.predictor_identity.benchmark_policy_name`)."""
+    return benchmark_policy_name(policy.name, [env_predictor, policy.overrides.get("predictor")])
 
 
 def _check_unique_episode_ids(jobs: list[EpisodeJob]) -> None:
@@ -351,7 +368,8 @@ def run_episode(job: EpisodeJob) -> EpisodeRecord:
                 break
     except Exception as exc:  # noqa: BLE001 - any failure ends this episode only, and is recorded
         termination, error = "error", f"{type(exc).__name__}: {exc}"
-    record = EpisodeRecord(job.key, job.fingerprint, termination, job.max_steps, trace, error, provenance=dict(job.provenance))
+    record = EpisodeRecord(job.key, job.fingerprint, termination, job.max_steps, trace, error, provenance=dict(job.provenance),
+                           predictors=job.predictors)
     if job.out_dir:
         save_episode(Path(job.out_dir), record)
     return record

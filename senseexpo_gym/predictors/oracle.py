@@ -2,8 +2,10 @@
 
 For benchmarks only, never a default: it reads the map the robot is exploring, which no real
 predictor can. The env hands it the ground-truth window before each prediction (it checks
-:attr:`OraclePredictor.needs_ground_truth`), and every result that used it says so
-(``senseexpo-bench`` marks it in ``run.json`` and in the table heading).
+:attr:`OraclePredictor.needs_ground_truth`, which also makes a predictor benchmark-only:
+:func:`senseexpo_gym.predictors.registry.is_benchmark_only`), and every result that used it says so:
+the evaluation loop adds ``@oracle`` (``@oracle-map``) to the policy name of each such episode and
+names the predictor in its summary row (``senseexpo_gym.evaluation.predictor_identity``).
 
 Ground truth to probability: FREE -> 0.0, OCCUPIED -> 1.0, and UNKNOWN ground-truth cells (the
 outside of the building, which the robot can neither enter nor see through) -> 1.0; cells off

@@ -55,6 +55,25 @@ def registered_predictors() -> list[str]:
     return sorted(set(_BUILTIN) | {ep.name for ep in entry_points(group=ENTRY_POINT_GROUP)})
 
 
+def is_benchmark_only(spec: object) -> bool:
+    """Whether a predictor spec reads the ground truth (``needs_ground_truth``: the oracles), so is for benchmarks only.
+
+    The one definition: a :class:`Predictor` instance or a registered name whose class sets
+    ``needs_ground_truth``; a list / tuple when any member does. Checkpoint paths and entry
+    points are real predictors (an entry point is not loaded to ask).
+    """
+    if isinstance(spec, (list, tuple)):
+        return any(is_benchmark_only(member) for member in spec)
+    if isinstance(spec, str):
+        spec = _BUILTIN.get(spec)
+    return bool(getattr(spec, "needs_ground_truth", False))
+
+
+def benchmark_only_predictors() -> list[str]:
+    """The registered predictor names that are for benchmarks only (:func:`is_benchmark_only`): ``oracle``, ``oracle-map``."""
+    return sorted(name for name in _BUILTIN if is_benchmark_only(name))
+
+
 def make_predictor(spec: str | Path | Predictor) -> Predictor:
     """Resolve a predictor spec: an instance (returned as is), a registered name, or a checkpoint path."""
     if isinstance(spec, Predictor):
