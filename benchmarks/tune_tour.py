@@ -2,7 +2,7 @@
 
 Maps: a seeded subset of the KTH XML training floors (``loaders.kth_xml_training_floors()``:
 never a ``kth/grids`` test floor) and procedural floor plans, from seeded random starts
-(:func:`tune_senseexpo.training_maps`). Every configuration runs through the one evaluation loop
+(:func:`tuning_common.training_maps`). Every configuration runs through the one evaluation loop
 beside nearest frontier and the greedy SenseExpo planner on the same (map, start, seed) episodes,
 so every figure is a paired ratio measured in this run; nothing is reused from another commit.
 One parameter is varied at a time around :data:`BASE` (a sensitivity sweep)::
@@ -20,19 +20,16 @@ from __future__ import annotations
 
 import argparse
 import functools
-import math
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from senseexpo_gym.atomic import atomic_write_bytes
 from senseexpo_gym.evaluation.runner import EvaluationConfig, PolicySpec, evaluate
 from senseexpo_gym.policies.known_map_tour import CEILING_VARIANTS
 from senseexpo_gym.policies import ExplorationPolicy, make_policy
-from tune_senseexpo import first_step_at, training_maps
+from tuning_common import REFERENCE, paired_row, table, training_maps
 
 #: The configuration every sweep varies around: the shipped defaults, spelled out so the table says what it varied.
 BASE: dict[str, Any] = {"dbscan_eps_m": 0.3, "max_cluster_extent_m": 3.0, "gain_radius_m": 8.0, "unpredicted_free_weight": 0.5,
@@ -45,7 +42,6 @@ SWEEP: dict[str, list[Any]] = {
     "switch_margin": [0.3],
 }
 LEVELS = (0.5, 0.8, 0.9, 0.95, 0.99)
-REFERENCE = "nearest_frontier"
 #: The known-map ceiling (benchmark only: it reads the ground truth): its race and its finish variant.
 CEILINGS = CEILING_VARIANTS
 GREEDY = "senseexpo_frontier"
@@ -64,40 +60,6 @@ def configurations(only: list[str] | None) -> dict[str, dict[str, Any]]:
             for value in values:
                 configs[f"{name}={value}"] = {**BASE, name: value}
     return configs
-
-
-def paired_row(episodes, policy: str, reference: str = REFERENCE) -> dict[str, Any]:
-    """Paired mean ratios T_policy / T_reference at every level and for the steps to the end, the pairs, the capped episodes."""
-    by_key: dict[tuple, dict[str, Any]] = {}
-    for record in episodes:
-        if record.termination != "error":
-            by_key.setdefault((record.key.map, record.key.start, record.key.seed), {})[record.key.policy] = record
-    row: dict[str, Any] = {"policy": policy}
-    pairs = [(recs[policy], recs[reference]) for recs in by_key.values() if policy in recs and reference in recs]
-    for level in LEVELS:
-        ratios = []
-        for mine, theirs in pairs:
-            a, b = first_step_at(mine.trace, "coverage", level), first_step_at(theirs.trace, "coverage", level)
-            if a is not None and b is not None and b > 0:
-                ratios.append(a / b)
-        row[level] = (float(np.mean(ratios)) if ratios else math.nan, len(ratios))
-    ends = [mine.summary.steps / theirs.summary.steps for mine, theirs in pairs if theirs.summary.steps > 0]
-    row["end"] = (float(np.mean(ends)) if ends else math.nan, len(ends))
-    row["capped"] = sum(mine.termination == "max_steps" for mine, _ in pairs)
-    row["reference_capped"] = sum(theirs.termination == "max_steps" for _, theirs in pairs)
-    return row
-
-
-def table(title: str, rows: list[dict[str, Any]]) -> list[str]:
-    """A markdown table of :func:`paired_row` rows."""
-    head = " | ".join(f"T{round(level * 100)}" for level in LEVELS)
-    lines = ["", f"### {title}", "", f"| configuration | {head} | steps to the end | capped (NF capped) |",
-             "|---|" + "---|" * (len(LEVELS) + 2)]
-    for row in rows:
-        cells = [f"{row[level][0]:.3f} ({row[level][1]})" for level in LEVELS]
-        lines.append(f"| {row['policy']} | {' | '.join(cells)} | {row['end'][0]:.3f} ({row['end'][1]}) | "
-                     f"{row['capped']} ({row['reference_capped']}) |")
-    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -131,15 +93,16 @@ def main(argv: list[str] | None = None) -> int:
 
     sweep = run(args.predictor, configs, f"predictor-{Path(args.predictor).stem}")
     sections = [table(f"Tour parameters (env predictor {args.predictor}); paired mean T / nearest frontier's T",
-                      [paired_row(sweep.episodes, name) for name in (*CEILINGS, GREEDY)] + [paired_row(sweep.episodes, f"tour[{n}]") for n in configs])]
+                      [paired_row(sweep.episodes, name, LEVELS) for name in (*CEILINGS, GREEDY)]
+                      + [paired_row(sweep.episodes, f"tour[{n}]", LEVELS) for n in configs], LEVELS)]
     for predictor in args.predictors:
         group = sweep if predictor == args.predictor else run(predictor, {"base": dict(BASE)}, f"predictor-{Path(predictor).stem}",
                                                               references=False)
         episodes = [*(e for e in sweep.episodes if e.key.policy == REFERENCE), *group.episodes]
-        rows = [paired_row(episodes, GREEDY), paired_row(episodes, "tour[base]")]
+        rows = [paired_row(episodes, GREEDY, LEVELS), paired_row(episodes, "tour[base]", LEVELS)]
         for row in rows:
             row["policy"] = f"{row['policy']}@{predictor}"
-        sections.append(table(f"Env predictor {predictor} (nearest frontier ignores it)", rows))
+        sections.append(table(f"Env predictor {predictor} (nearest frontier ignores it)", rows, LEVELS))
     lines = [f"# Tour planner sensitivity on training maps", "",
              f"{len(maps)} maps ({', '.join(m.name for m in maps)}) x seeds {args.seeds}, random starts, cap {args.max_steps} steps; "
              "each cell the paired mean over episodes of T(policy) / T(nearest frontier) to the observed coverage level "
