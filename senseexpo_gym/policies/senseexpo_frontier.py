@@ -59,9 +59,10 @@ the robot can reach and has not given up) decides when exploration is complete.
 
 Every free parameter of the default variant was tuned on procedural maps and KTH XML training
 floors only (``benchmarks/tune_senseexpo.py``; its sensitivity table is in
-``docs/results/real_floors/tuning_sensitivity.md``), never on the KTH test floors: the ratio
-utility beat the difference form at every weight tried (1, 2, 4 m²/m), and no one-at-a-time change
-of the other parameters moved the paired T80 / T90 ratios by more than their noise.
+``docs/results/real_floors/tuning_sensitivity.md``, one section per command), never on the KTH test
+floors: when they were chosen (commit f96a7ee) the ratio utility beat the difference form at every
+weight tried (1, 2, 4 m²/m), and no one-at-a-time change of the other parameters moved the paired
+T80 / T90 ratios by more than their noise.
 """
 
 from __future__ import annotations
@@ -124,9 +125,10 @@ class SenseExpoFrontierConfig(PolicyConfig):
             two goals (one switch back is still allowed).
         closeout_gain_m2: prediction_gain only: when no reachable cluster's predicted gain reaches
             this (m²), go to the nearest frontier region of the env's exploration-complete rule
-            instead (0 = never); see *Close-out* in the module docstring. 3 m² left T80 / T90 / T95
-            unchanged on the training maps and cut the steps to the episode's end from 1.75x to 1.42x
-            nearest frontier's (10 m² cut more, 1.32x, but cost 2.7 % at T90; tuning_sensitivity.md).
+            instead (0 = never); see *Close-out* in the module docstring. When it was chosen (commit
+            fef3296, 6 training episodes) 3 m² left T80 / T90 / T95 unchanged and cut the steps to the
+            episode's end from 1.75x to 1.42x nearest frontier's (10 m² cut more, 1.32x, but cost 2.7 %
+            at T90); tuning_sensitivity.md's closeout section has the figures at the current code.
     """
 
     variant: str = "prediction_gain"
