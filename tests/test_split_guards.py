@@ -259,7 +259,7 @@ def attempt_tune_senseexpo(form: str, data_root: Path, roots: dict[str, Path], t
     """benchmarks/tune_senseexpo.py tunes on training floors only, whatever the data root holds."""
     tune, _ = benchmarks
     if form != "partial-root":
-        monkeypatch.setattr(tune, "kth_xml_training_floors", lambda root=None: [form_path(data_root, form)])
+        monkeypatch.setattr(sys.modules["tuning_common"], "kth_xml_training_floors", lambda root=None: [form_path(data_root, form)])
         with pytest.raises(ConfigError, match=f"tuning maps: refusing test floors.*'{FLOOR}'"):
             tune.main(["--floors", "1", "--procedural", "0", "--out", str(tmp_path / "tune")])
         assert not (tmp_path / "tune").exists()
@@ -276,7 +276,7 @@ def attempt_tune_tour(form: str, data_root: Path, roots: dict[str, Path], tmp_pa
     """benchmarks/tune_tour.py (through tune_senseexpo.training_maps) tunes on training floors only."""
     tune, tour = benchmarks
     if form != "partial-root":
-        monkeypatch.setattr(tune, "kth_xml_training_floors", lambda root=None: [form_path(data_root, form)])
+        monkeypatch.setattr(sys.modules["tuning_common"], "kth_xml_training_floors", lambda root=None: [form_path(data_root, form)])
         with pytest.raises(ConfigError, match=f"tuning maps: refusing test floors.*'{FLOOR}'"):
             tour.main(["--floors", "1", "--procedural", "0", "--out", str(tmp_path / "tour")])
     else:
