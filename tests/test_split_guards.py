@@ -131,7 +131,7 @@ def assert_refused(capsys, status: int, *fragments: str) -> None:
 
 @pytest.fixture(scope="module")
 def benchmarks(tmp_path_factory) -> tuple[Any, Any]:
-    """``benchmarks/tune_senseexpo.py`` and ``benchmarks/tune_tour.py`` as modules (tune_tour imports tune_senseexpo by name)."""
+    """``benchmarks/tune_senseexpo.py`` and ``benchmarks/tune_tour.py`` as modules (both import tuning_common by name)."""
     sys.path.insert(0, str(REPO_ROOT / "benchmarks"))
     try:
         return importlib.import_module("tune_senseexpo"), importlib.import_module("tune_tour")
