@@ -8,6 +8,7 @@ import pytest
 from senseexpo_gym.errors import PredictorError
 from senseexpo_gym.predictors import pretrained
 from senseexpo_gym.predictors.checkpoint import load_checkpoint
+from senseexpo_gym.predictors.calibrated import shipped_temperature
 from senseexpo_gym.predictors.nets import count_parameters
 from senseexpo_gym.predictors.registry import make_predictor, registered_predictors
 from senseexpo_gym.research.dataset import (
@@ -124,4 +125,4 @@ def test_the_shipped_senseexpo_graphs_run_their_checkpoints_with_onnx_runtime(kt
         for threshold in (0.1, 0.9):
             assert np.count_nonzero((fast < threshold) != (eager < threshold)) <= 5, (name, threshold)
     calibrated = make_predictor("senseexpo-s-calibrated")
-    assert calibrated.runtime == "onnxruntime" and calibrated.temperature == pytest.approx(3.782)
+    assert calibrated.runtime == "onnxruntime" and calibrated.temperature == shipped_temperature("senseexpo-s")  # the record test_shipped_temperatures checks by hash

@@ -34,11 +34,16 @@ called more likely occupied than free; it only moves how many cross 0.10 / 0.90.
 
 The shipped temperatures this fitted (``kth-val-1024``, the seed-3 KTH *training-floor*
 validation set) and the calibrated predictors that use them at run time live in the runtime
-package: :mod:`senseexpo_gym.predictors.calibrated`.
+package: :mod:`senseexpo_gym.predictors.calibrated`, their record in
+``predictors/weights/temperatures.json``. :func:`update_shipped_temperatures` (``senseexpo-calibrate
+--update-shipped --data VAL_DIR``) re-fits every shipped checkpoint's temperature and rewrites that
+record atomically, with the checkpoint's content SHA-256 and the identity of the windows it used.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -48,7 +53,7 @@ from typing import Any
 
 import numpy as np
 
-from senseexpo_gym.atomic import atomic_save_figure_png
+from senseexpo_gym.atomic import atomic_save_figure_png, atomic_write_bytes, content_sha256
 from senseexpo_gym.errors import ConfigError, PredictorError
 
 #: Default number of equal-width probability bins of the reliability diagram / ECE.
@@ -61,6 +66,8 @@ PROB_EPS = 1e-7
 UNCERTAIN_CHANNEL = 1
 #: Search interval of :func:`fit_temperature`.
 TEMPERATURE_BOUNDS = (0.02, 100.0)
+#: Significant digits of a shipped temperature (the record keeps the unrounded fit too).
+SHIPPED_DIGITS = 4
 
 
 # --------------------------------------------------------------------------- scores
@@ -296,6 +303,99 @@ def fit_predictor_temperature(predictor: Any, data_dir: str | os.PathLike, limit
         logits.append(z)
         labels.append(y)
     return fit_temperature(np.concatenate(logits), np.concatenate(labels))
+
+
+# --------------------------------------------------------------------------- the shipped temperatures record
+
+
+def round_temperature(temperature: float, digits: int = SHIPPED_DIGITS) -> float:
+    """``temperature`` rounded to ``digits`` significant digits (how the record ships it)."""
+    return float(f"{float(temperature):.{digits}g}")
+
+
+def dataset_identity(data_dir: str | os.PathLike, limit: int | None = None) -> dict[str, Any]:
+    """What a fit on the first ``limit`` windows of ``data_dir`` used: the manifest's split / seed / size and a SHA-256 of those windows and labels."""
+    from senseexpo_gym.research.dataset import WindowDataset
+
+    dataset = WindowDataset(data_dir)
+    manifest = dataset.manifest
+    n = len(dataset) if limit is None else min(int(limit), len(dataset))
+    digest = hashlib.sha256()
+    for array in (dataset.windows_bits[:n], dataset.labels_bits[:n]):
+        digest.update(np.ascontiguousarray(array).tobytes())
+    subset = f" --floor-subset {manifest['floor_subset']}" if manifest.get("floor_subset") else ""
+    return {
+        "name": Path(data_dir).expanduser().resolve().name,
+        "split": manifest.get("split"),
+        "seed": manifest.get("seed"),
+        "floor_subset": manifest.get("floor_subset"),
+        "dataset_samples": manifest.get("samples"),
+        "floors_used": len(manifest.get("floors_used") or []),
+        "windows": n,
+        "windows_sha256": digest.hexdigest(),
+        "generated_by": f"senseexpo-dataset --split {manifest.get('split')} --samples {manifest.get('samples')} --seed {manifest.get('seed')}{subset}",
+    }
+
+
+def refit_shipped_entry(name: str, data_dir: str | os.PathLike, limit: int | None = None, chunk_samples: int = 64,
+                        data: Mapping[str, Any] | None = None, command: str = "") -> dict[str, Any]:
+    """The temperatures-record entry of shipped checkpoint ``name`` re-fitted on a validation folder (its current content hash included)."""
+    from senseexpo_gym.predictors.pretrained import PRETRAINED, load_pretrained, pretrained_checkpoint_path
+
+    if name not in PRETRAINED:
+        raise ConfigError(f"{name!r} is not a shipped checkpoint; shipped: {sorted(PRETRAINED)}")
+    path = pretrained_checkpoint_path(name)
+    fit = fit_predictor_temperature(load_pretrained(name), data_dir, limit, chunk_samples)  # the bare checkpoint: T = 1
+    data = dict(data) if data is not None else dataset_identity(data_dir, limit)
+    data["cells"] = fit.cells
+    return {
+        "temperature": round_temperature(fit.temperature),
+        "fitted_temperature": fit.temperature,
+        "nll_before": fit.nll_before,
+        "nll_after": fit.nll_after,
+        "checkpoint": path.name,
+        "checkpoint_sha256": content_sha256(path),
+        "data": data,
+        "command": command,
+    }
+
+
+def update_shipped_temperatures(
+    data_dir: str | os.PathLike,
+    names: Sequence[str] | None = None,
+    limit: int | None = None,
+    record_path: str | os.PathLike | None = None,
+    command: str = "",
+    chunk_samples: int = 64,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Re-fit the temperatures of the shipped checkpoints ``names`` (default: every one the record holds) and rewrite the record atomically.
+
+    ``record_path`` defaults to the shipped record (``predictors/weights/temperatures.json``); a
+    path that does not exist yet starts as a copy of the shipped record. Entries not in ``names``
+    are kept as they were. ``data_dir`` must be a validation folder of training floors (refused
+    otherwise). Returns the record written.
+    """
+    from senseexpo_gym.predictors.calibrated import check_temperature_record, read_temperature_record, temperatures_record_path
+    from senseexpo_gym.research.dataset import refuse_test_floors
+
+    refuse_test_floors(data_dir, "fitting temperatures")
+    target = temperatures_record_path() if record_path is None else Path(record_path).expanduser()
+    record = read_temperature_record(target if target.exists() else None)
+    names = list(record["temperatures"]) if names is None else list(names)
+    unknown = [name for name in names if name not in record["temperatures"]]
+    if unknown:
+        raise ConfigError(f"--update-shipped re-fits the shipped calibrated checkpoints {sorted(record['temperatures'])}; "
+                          f"not among them: {', '.join(map(repr, unknown))}")
+    data = dataset_identity(data_dir, limit)
+    entries = dict(record["temperatures"])
+    for name in names:
+        if progress:
+            progress(f"fitting the temperature of {name} on {data['windows']} windows of {data_dir}")
+        entries[name] = refit_shipped_entry(name, data_dir, limit, chunk_samples, data=data, command=command)
+    record = check_temperature_record({**record, "temperatures": entries}, str(target))
+    atomic_write_bytes(target, (json.dumps(record, indent=1) + "\n").encode())
+    return record
 
 
 # --------------------------------------------------------------------------- evaluation + figure

@@ -381,19 +381,25 @@ def _calibration_report(args: argparse.Namespace) -> int:
 
 
 def calibrate_main(argv: Sequence[str] | None = None) -> int:
-    """``senseexpo-calibrate --checkpoints senseexpo-s ... --data VAL_DIR [--out FILE.json]``: fit temperatures (temperature scaling)."""
+    """``senseexpo-calibrate --checkpoints senseexpo-s ... --data VAL_DIR [--out FILE.json]`` or ``--update-shipped``: fit temperatures."""
     parser = OneLineArgumentParser(prog=CALIBRATE_PROG,
                                    description="Fit each torch predictor's temperature (sigmoid(logits / T)) by minimising NLL on the unobserved cells of a validation set.")
-    parser.add_argument("--checkpoints", nargs="+", required=True, help="checkpoint paths or registered names of torch predictors")
-    parser.add_argument("--data", required=True, type=Path, help="VALIDATION dataset folder (training floors, e.g. kth-val; never the test split)")
+    updating = "--update-shipped" in (sys.argv[1:] if argv is None else argv)
+    parser.add_argument("--checkpoints", nargs="+", default=None, required=not updating,
+                        help="checkpoint paths or registered names of torch predictors (with --update-shipped: shipped names, default all calibrated ones)")
+    parser.add_argument("--data", required=True, type=Path, help="VALIDATION dataset folder (training floors, e.g. kth-val-1024; never the test split)")
     parser.add_argument("--limit", type=int, default=None, help="use only the first N samples")
     parser.add_argument("--out", type=Path, default=None, help="write the fitted temperatures as JSON")
+    parser.add_argument("--update-shipped", action="store_true",
+                        help="re-fit the shipped checkpoints' temperatures and rewrite the shipped record (predictors/weights/temperatures.json) "
+                             "with each checkpoint's SHA-256 and the windows used")
+    parser.add_argument("--record", type=Path, default=None, help="with --update-shipped: the record to rewrite instead of the shipped one")
     parser.add_argument("--num-threads", type=int, default=1)
     args = parser.parse_args(argv)
-    return run_main(CALIBRATE_PROG, lambda: _calibrate_command(args), output=args.out)
+    return run_main(CALIBRATE_PROG, lambda: _calibrate_command(args, argv), output=args.record if args.update_shipped else args.out)
 
 
-def _calibrate_command(args: argparse.Namespace) -> int:
+def _calibrate_command(args: argparse.Namespace, argv: Sequence[str] | None = None) -> int:
     """``senseexpo-calibrate`` after parsing: check the inputs and output, fit every temperature, write them."""
     import torch
 
@@ -402,6 +408,14 @@ def _calibrate_command(args: argparse.Namespace) -> int:
     from senseexpo_gym.predictors.registry import make_predictor
 
     torch.set_num_threads(args.num_threads)
+    if args.limit is not None and args.limit < 1:
+        raise ConfigError(f"--limit must be >= 1, got {args.limit}")
+    if args.record is not None and not args.update_shipped:
+        raise ConfigError("--record needs --update-shipped")
+    if args.update_shipped:
+        if args.out is not None:
+            raise ConfigError("--update-shipped writes the temperature record; drop --out (or --update-shipped)")
+        return _update_shipped(args, argv)
     if args.out is not None:
         require_writable_parent(args.out, "--out")
     manifest = refuse_test_floors(args.data, "fitting temperatures")
@@ -415,6 +429,30 @@ def _calibrate_command(args: argparse.Namespace) -> int:
         record = {"data": str(args.data), "split": manifest.get("split"), "seed": manifest.get("seed"),
                   "samples": min(manifest.get("samples", 0), args.limit or manifest.get("samples", 0)), "temperatures": fitted}
         atomic_write_bytes(args.out, (json.dumps(record, indent=1) + "\n").encode())
+    return 0
+
+
+def _update_shipped(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
+    """``senseexpo-calibrate --update-shipped``: re-fit the shipped temperatures, rewrite the record, print old -> new."""
+    import shlex
+
+    from senseexpo_gym.predictors.calibrated import read_temperature_record, temperatures_record_path
+    from senseexpo_gym.research.calibration import update_shipped_temperatures
+
+    target = temperatures_record_path() if args.record is None else args.record.expanduser()
+    require_writable_parent(target, "--record")
+    old = read_temperature_record(target if target.exists() else None)["temperatures"]
+    words = list(sys.argv[1:] if argv is None else argv)
+    command = " ".join([CALIBRATE_PROG, *map(shlex.quote, words)])
+    record = update_shipped_temperatures(args.data, args.checkpoints, args.limit, target, command=command,
+                                         progress=lambda line: print(line, flush=True))
+    for name in args.checkpoints or list(old):
+        entry, before = record["temperatures"][name], old[name]
+        change = entry["temperature"] / before["temperature"] - 1.0
+        same = "same checkpoint" if entry["checkpoint_sha256"] == before["checkpoint_sha256"] else "checkpoint changed"
+        print(f"{name}: T {before['temperature']:g} -> {entry['temperature']:g} ({change:+.2%}; fitted {entry['fitted_temperature']:.5f}, "
+              f"NLL {entry['nll_before']:.4f} -> {entry['nll_after']:.4f} nats over {entry['data']['cells']} cells; {same})")
+    print(f"temperature record -> {target}")
     return 0
 
 
