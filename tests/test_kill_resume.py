@@ -77,7 +77,9 @@ def test_a_benchmark_killed_several_times_resumes_to_the_uninterrupted_results(t
     def episodes_done() -> int:
         return len(list((killed / "episodes").glob("*.json"))) if (killed / "episodes").is_dir() else 0
 
-    delays = np.random.default_rng(10).uniform(0.0, full_s / 16, size=KILLS).tolist()  # under one episode
+    # Under one episode: the straight run's shortest episode (its steps' wall times; full_s also holds the start-up).
+    shortest_episode_s = min(sum(e.trace["step_wall_s"]) for e in EvaluationResult.load(tmp_path / "straight").episodes)
+    delays = np.random.default_rng(10).uniform(0.0, shortest_episode_s / 2, size=KILLS).tolist()
     runs = run_killed(bench(killed), episodes_done, delays, REPO_ROOT)
     assert all(code == -signal.SIGKILL for code, _, _ in runs), f"every run must be killed midway: {runs} (full run {full_s:.1f} s)"
     assert episodes_done() < 8
