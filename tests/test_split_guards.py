@@ -255,34 +255,33 @@ def attempt_map_pool(form: str, data_root: Path, roots: dict[str, Path], tmp_pat
         training_map_groups("mixed", str(roots["only-test"]))
 
 
+def refused_by_tuning_script(main: Callable[[list[str]], int], form: str, data_root: Path, roots: dict[str, Path], out: Path,
+                             monkeypatch) -> None:
+    """A tuning script's ``main`` refuses the test floor slipped into its listing, and a data root with no training floor."""
+    if form != "partial-root":
+        monkeypatch.setattr(sys.modules["tuning_common"], "kth_xml_training_floors", lambda root=None: [form_path(data_root, form)])
+        with pytest.raises(ConfigError, match=f"tuning maps: refusing test floors.*'{FLOOR}'"):
+            main(["--floors", "1", "--procedural", "0", "--out", str(out)])
+    else:
+        with pytest.raises(ConfigError, match="tuning maps: no KTH XML training floor"):
+            main(["--data-root", str(roots["only-test"]), "--floors", "2", "--procedural", "0", "--out", str(out)])
+    assert not out.exists()
+
+
 def attempt_tune_senseexpo(form: str, data_root: Path, roots: dict[str, Path], tmp_path: Path, capsys, monkeypatch, benchmarks) -> None:
     """benchmarks/tune_senseexpo.py tunes on training floors only, whatever the data root holds."""
     tune, _ = benchmarks
-    if form != "partial-root":
-        monkeypatch.setattr(sys.modules["tuning_common"], "kth_xml_training_floors", lambda root=None: [form_path(data_root, form)])
-        with pytest.raises(ConfigError, match=f"tuning maps: refusing test floors.*'{FLOOR}'"):
-            tune.main(["--floors", "1", "--procedural", "0", "--out", str(tmp_path / "tune")])
-        assert not (tmp_path / "tune").exists()
-        return
-    for name in ("no-grids", "some-grids"):
-        maps = tune.training_maps(8, 0, 0, str(roots[name]))
-        assert sorted(m.name for m in maps) == sorted(p.stem for p in kth_xml_training_floors(roots[name])) and len(maps) == 2
-    with pytest.raises(ConfigError, match="tuning maps: no KTH XML training floor"):
-        tune.main(["--data-root", str(roots["only-test"]), "--floors", "2", "--procedural", "0", "--out", str(tmp_path / "tune")])
-    assert not (tmp_path / "tune").exists()
+    refused_by_tuning_script(tune.main, form, data_root, roots, tmp_path / "tune", monkeypatch)
+    if form == "partial-root":
+        for name in ("no-grids", "some-grids"):
+            maps = tune.training_maps(8, 0, 0, str(roots[name]))
+            assert sorted(m.name for m in maps) == sorted(p.stem for p in kth_xml_training_floors(roots[name])) and len(maps) == 2
 
 
 def attempt_tune_tour(form: str, data_root: Path, roots: dict[str, Path], tmp_path: Path, capsys, monkeypatch, benchmarks) -> None:
-    """benchmarks/tune_tour.py (through tune_senseexpo.training_maps) tunes on training floors only."""
-    tune, tour = benchmarks
-    if form != "partial-root":
-        monkeypatch.setattr(sys.modules["tuning_common"], "kth_xml_training_floors", lambda root=None: [form_path(data_root, form)])
-        with pytest.raises(ConfigError, match=f"tuning maps: refusing test floors.*'{FLOOR}'"):
-            tour.main(["--floors", "1", "--procedural", "0", "--out", str(tmp_path / "tour")])
-    else:
-        with pytest.raises(ConfigError, match="tuning maps: no KTH XML training floor"):
-            tour.main(["--data-root", str(roots["only-test"]), "--floors", "2", "--procedural", "0", "--out", str(tmp_path / "tour")])
-    assert not (tmp_path / "tour").exists()
+    """benchmarks/tune_tour.py (through tuning_common.training_maps) tunes on training floors only."""
+    _, tour = benchmarks
+    refused_by_tuning_script(tour.main, form, data_root, roots, tmp_path / "tour", monkeypatch)
 
 
 ENTRY_POINTS: dict[str, Callable[..., None]] = {
