@@ -79,6 +79,40 @@ def test_refine_for_gain_takes_a_big_gain_first_and_never_worsens_the_objective(
         assert route_objective(costs, refined, gains, 0.5) <= route_objective(costs, order, gains, 0.5) + 1e-9
 
 
+def _relocate_by_rebuilding(costs: np.ndarray, order: np.ndarray, gains: np.ndarray, finish_weight: float, max_passes: int = 20) -> list[int]:
+    """The or-opt of refine_for_gain written out: rebuild every trial route, score it whole, take the first that helps."""
+    order = list(order)
+    best = route_objective(costs, np.array(order), gains, finish_weight)
+    for _ in range(max_passes):
+        improved = False
+        for i in range(len(order)):
+            for j in range(len(order)):
+                if i == j:
+                    continue
+                rest = order[:i] + order[i + 1:]
+                trial = rest[:j] + [order[i]] + rest[j:]
+                value = route_objective(costs, np.array(trial), gains, finish_weight)
+                if value < best - 1e-9:
+                    best, order, improved = value, trial, True
+        if not improved:
+            break
+    return order
+
+
+@pytest.mark.parametrize("finish_weight", [0.0, 0.5, 2.0])
+def test_refine_for_gain_takes_the_moves_of_rebuilding_every_trial_route(finish_weight: float) -> None:
+    rng = np.random.default_rng(11)
+    for n in (2, 3, 5, 9, 14):
+        for _ in range(6):
+            costs = rng.uniform(1, 20, (n + 1, n + 1))
+            gains = rng.uniform(0, 50, n + 1) * (rng.random(n + 1) < 0.8)  # some viewpoints without gain
+            start = 1 + rng.permutation(n)
+            assert refine_for_gain(costs, start, gains, finish_weight).tolist() == _relocate_by_rebuilding(costs, start, gains, finish_weight)
+    zero = np.zeros(6)
+    costs = rng.uniform(1, 20, (6, 6))
+    assert refine_for_gain(costs, np.arange(1, 6), zero, 1.0).tolist() == _relocate_by_rebuilding(costs, np.arange(1, 6), zero, 1.0)
+
+
 # ---------------------------------------------------------------------- the clusters
 def _scratch_components(observed: np.ndarray, eps_cells: float, min_cells: int) -> set[frozenset]:
     cells = mask_cells_rc(frontier_mask(observed))

@@ -133,35 +133,77 @@ def _objective(costs, order, gains, finish_weight):  # pragma: no cover - compil
 
 
 @numba.njit(cache=True, nogil=True)
+def _removed(costs, order, gains, i, rest, arrival, suffix_gain):  # pragma: no cover - compiled
+    """``rest`` = ``order`` without position ``i``; ``arrival[p]`` = metres to ``rest[p - 1]`` (``arrival[0]`` = 0 at the
+    robot); ``suffix_gain[p]`` = the gain of ``rest[p - 1:]``; returns the gain-weighted arrival sum of ``rest``."""
+    n = order.shape[0]
+    k = 0
+    for m in range(n):
+        if m != i:
+            rest[k] = order[m]
+            k += 1
+    previous = 0
+    weighted = 0.0
+    arrival[0] = 0.0
+    for p in range(n - 1):
+        arrival[p + 1] = arrival[p] + costs[previous, rest[p]]
+        weighted += gains[rest[p]] * arrival[p + 1]
+        previous = rest[p]
+    suffix_gain[n] = 0.0
+    for p in range(n - 2, -1, -1):
+        suffix_gain[p + 1] = suffix_gain[p + 2] + gains[rest[p]]
+    return weighted
+
+
+@numba.njit(cache=True, nogil=True)
 def _relocate(costs, order, gains, finish_weight, max_passes):  # pragma: no cover - compiled
-    """Or-opt in place: move one node to another position whenever that lowers the objective."""
+    """Or-opt in place: move one node to another position whenever that lowers the objective (first improvement).
+
+    For each node removed, every reinsertion is scored in O(1) from the shortened route's arrival times and suffix
+    gains (a reinsertion delays everything after it by the same detour), so a pass costs O(n^2), not O(n^3): the
+    ceiling's routes hold hundreds of viewpoints. The moves tried, and taken, are those of rebuilding each trial route.
+    """
     n = order.shape[0]
     best = _objective(costs, order, gains, finish_weight)
-    trial = np.empty_like(order)
+    total_gain = 0.0
+    for k in range(n):
+        total_gain += gains[order[k]]
+    rest = np.empty(n - 1, dtype=order.dtype)
+    arrival = np.empty(n, dtype=np.float64)
+    suffix_gain = np.empty(n + 1, dtype=np.float64)
     for _ in range(max_passes):
         improved = False
         for i in range(n):
+            node = order[i]
+            weighted = _removed(costs, order, gains, i, rest, arrival, suffix_gain)
             for j in range(n):
                 if i == j:
                     continue
-                # trial = order with element i removed and reinserted at position j
-                node = order[i]
-                k = 0
-                for m in range(n):
-                    if m == i:
-                        continue
-                    if k == j:
-                        trial[k] = node
-                        k += 1
-                    trial[k] = order[m]
-                    k += 1
-                if k == j:
-                    trial[k] = node
-                value = _objective(costs, trial, gains, finish_weight)
+                # insert after rest[j - 1] (the robot for j == 0), before rest[j] (none for j == n - 1)
+                before = 0 if j == 0 else rest[j - 1]
+                reach = arrival[j] + costs[before, node]
+                if j < n - 1:
+                    detour = costs[before, node] + costs[node, rest[j]] - costs[before, rest[j]]
+                    length = arrival[n - 1] + detour
+                    numerator = weighted + gains[node] * reach + detour * suffix_gain[j + 1]
+                else:
+                    length = reach
+                    numerator = weighted + gains[node] * reach
+                value = (numerator / total_gain if total_gain > 0 else 0.0) + finish_weight * length
                 if value < best - 1e-9:
-                    best = value
-                    order[:] = trial
+                    k = 0  # take the move: order = rest with node at position j
+                    for m in range(n - 1):
+                        if k == j:
+                            order[k] = node
+                            k += 1
+                        order[k] = rest[m]
+                        k += 1
+                    if k == j:
+                        order[k] = node
+                    best = _objective(costs, order, gains, finish_weight)
                     improved = True
+                    node = order[i]
+                    weighted = _removed(costs, order, gains, i, rest, arrival, suffix_gain)
         if not improved:
             break
     return best
