@@ -39,15 +39,23 @@ Checked at reset and after every step (public API only: ``env.unwrapped.grid`` a
 Reproducibility: the env and the policy are reset with the episode's seed (MapEx's Monte-Carlo
 dropout masks come from that seed too), so a rerun gives the same record.
 
-A :class:`~senseexpo_gym.errors.SenseExpoError` raised by ``reset`` (an impossible random config,
-e.g. a radius no published start fits, or an unreadable map file) records the episode as
-``skipped`` with the message; anything else that raises is a failure.
+Every exception is a failure (status ``failed``, kind ``exception:<phase>``), except the ones the
+draw provokes on purpose, listed in :data:`PROVOKED_ERRORS`: each names the exception class, a
+pattern of its message, the phase (``reset``) and the drawn field that provokes it, and holds only
+when the episode drew that field (e.g. a ``StartPoseError`` for a published start too narrow for
+the robot counts only when the episode drew a robot wider than its env id's; a ``MapFormatError`` only
+for a drawn file of :data:`REFUSED_MAP_FILES`, the KTH XML floor whose scale is -1). Such an episode is
+recorded as ``provoked`` with the entry's name and the message; a missing or unreadable map file,
+a predictor that fails to load or any other library error is a failure like a crash. ``main``
+prints every failure: its kind, exception type and message, and the case (env id, map, policy,
+seed, the drawn config) with the command that replays it.
 
 Output: ``--out DIR/episodes.jsonl``, one JSON line per episode (index, seeds, env id, map,
-policy, the drawn config, steps, termination, final metrics, wall_s, status ok / skipped /
-failed, failure kind, step and message), each appended with a single ``write`` + fsync. A rerun
+policy, the drawn config, steps, termination, final metrics, wall_s, status ok / provoked /
+failed, the provoked entry, failure kind, step and message), each appended with a single ``write`` + fsync. A rerun
 with the same ``--out`` drops a truncated last line and runs only the missing indices (lines
-may be out of index order with ``--workers`` > 1). The summary covers every episode of the
+may be out of index order with ``--workers`` > 1); a stored record with a status this version
+does not know (``skipped``, from before :data:`PROVOKED_ERRORS`) is run again. The summary covers every episode of the
 requested range in the file; the exit status is 1 when any of them failed.
 """
 
@@ -58,6 +66,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 import sys
 import time
 import traceback
@@ -77,6 +86,7 @@ LARGE_MAP_KINDS = ("kth",)  # the KTH floors (up to 442 x 1327 cells at 0.1 m): 
 SHIPPED_PREDICTOR = "senseexpo-s"
 PROCEDURAL_PRESETS = ("flat", "house", "office")
 SMALL_MAP_KINDS = ("procedural:flat", "procedural:house", "houseexpo", "houseexpo-json", "mrpb-5cm")  # may run at 0.05 m
+STATUSES = ("ok", "provoked", "failed")
 
 
 # ---------------------------------------------------------------------- what is drawn
@@ -211,6 +221,62 @@ def draw_episode(seed: int, index: int, max_steps: int = DEFAULT_MAX_STEPS) -> d
         "config": overrides,
         "step_budget": budget,
     }
+
+
+# ---------------------------------------------------------------------- what the draw provokes on purpose
+@dataclasses.dataclass(frozen=True)
+class ProvokedError:
+    """An exception the draw provokes on purpose: class name, message pattern, phase, and the drawn field that provokes it."""
+
+    name: str
+    exception: str
+    pattern: str
+    phase: str
+    provoked_by: str
+    drew_it: Callable[[dict[str, Any]], bool]
+
+    def matches(self, spec: dict[str, Any], phase: str, exc: BaseException) -> bool:
+        """True when ``exc``, raised in ``phase`` of the episode ``spec``, is this one (class, message and the drawn cause)."""
+        return (phase == self.phase and type(exc).__name__ == self.exception
+                and re.search(self.pattern, str(exc)) is not None and self.drew_it(spec))
+
+
+def drew_a_wider_robot(spec: dict[str, Any]) -> bool:
+    """The episode drew a robot radius above its env id's registered one (the radius published starts are chosen for)."""
+    from senseexpo_gym.evaluation.runner import env_config_for
+
+    radius = spec.get("config", {}).get("robot", {}).get("radius_m")
+    return isinstance(radius, (int, float)) and radius > env_config_for(spec["env_id"], {}).robot.radius_m
+
+
+#: Map files of the data root that the library refuses by design, drawn like every other file of their collection so
+#: that the refusal (a ``MapFormatError`` naming the file and the field) is exercised: path relative to the data root.
+REFUSED_MAP_FILES = {
+    "kth/xml/A0043003/50045944.xml": "its <Scale> RealDistance is -1 (the floor the dataset and RL map pool list as unusable)",
+}
+
+
+def drew_a_refused_map_file(spec: dict[str, Any]) -> bool:
+    """The episode drew one of :data:`REFUSED_MAP_FILES` (through its collection or as a map file)."""
+    return spec.get("map", {}).get("path") in REFUSED_MAP_FILES
+
+
+#: The exceptions the soak provokes (:func:`run_episode` records them as ``provoked``); any other is a failure.
+PROVOKED_ERRORS = (
+    ProvokedError("start_narrower_than_robot", "StartPoseError",
+                  r"start pose \(.*\) has [0-9.]+ m clearance to the nearest wall, the robot's radius is [0-9.]+ m", "reset",
+                  "a drawn robot radius (up to 0.3 m) wider than a published start pose's clearance to the walls", drew_a_wider_robot),
+    ProvokedError("no_start_for_robot", "StartPoseError",
+                  r"no free cell with [0-9.]+ m clearance lies in the region a [0-9.]+ m disk can drive through", "reset",
+                  "a drawn robot radius too wide for every random start candidate's drivable region", drew_a_wider_robot),
+    ProvokedError("refused_map_file", "MapFormatError", r"<Scale> field 'RealDistance' must be a positive number", "reset",
+                  "a drawn map file the library refuses by design (REFUSED_MAP_FILES)", drew_a_refused_map_file),
+)
+
+
+def provoked_error(spec: dict[str, Any], phase: str, exc: BaseException) -> ProvokedError | None:
+    """The :data:`PROVOKED_ERRORS` entry ``exc`` (raised in ``phase`` of episode ``spec``) is, or None: a failure."""
+    return next((entry for entry in PROVOKED_ERRORS if entry.matches(spec, phase, exc)), None)
 
 
 # ---------------------------------------------------------------------- the checks
@@ -374,11 +440,10 @@ def run_episode(spec: dict[str, Any]) -> dict[str, Any]:
     import gymnasium as gym
 
     import senseexpo_gym  # noqa: F401  (registers the env ids)
-    from senseexpo_gym.errors import SenseExpoError
     from senseexpo_gym.evaluation.runner import PolicySpec, make_episode_policy
 
     record = dict(spec)
-    record.update(status="ok", failure_kind=None, failure_step=None, message=None, steps=0, termination=None, metrics=None)
+    record.update(status="ok", provoked=None, failure_kind=None, failure_step=None, message=None, steps=0, termination=None, metrics=None)
     phase, step = "make", 0
     env = None
     t0 = time.perf_counter()
@@ -389,8 +454,11 @@ def run_episode(spec: dict[str, Any]) -> dict[str, Any]:
         phase = "reset"
         try:
             observation, info = env.reset(seed=spec["seed"])
-        except SenseExpoError as exc:
-            record.update(status="skipped", message=f"{type(exc).__name__}: {exc}")
+        except Exception as exc:  # noqa: BLE001 - only a listed, provoked one is not a failure
+            provoked = provoked_error(spec, phase, exc)
+            if provoked is None:
+                raise
+            record.update(status="provoked", provoked=provoked.name, message=f"{type(exc).__name__}: {exc}")
             return record
         record["map"] = {**record["map"], "name": env.unwrapped.grid.name, "shape": list(env.unwrapped.grid.shape)}
         phase = "check"
@@ -561,11 +629,11 @@ class SoakResult:
             "episodes": n,
             "steps": sum(int(r.get("steps") or 0) for r in records),
             "ok": status.get("ok", 0),
-            "skipped": status.get("skipped", 0),
+            "provoked": status.get("provoked", 0),
             "failed": status.get("failed", 0),
-            "skipped_share": status.get("skipped", 0) / n if n else 0.0,
+            "provoked_share": status.get("provoked", 0) / n if n else 0.0,
             "failures_by_kind": dict(Counter(r.get("failure_kind") for r in records if r.get("status") == "failed")),
-            "skips_by_error": dict(Counter(str(r.get("message", "")).split(":", 1)[0] for r in records if r.get("status") == "skipped")),
+            "provoked_by_kind": dict(Counter(r.get("provoked") for r in records if r.get("status") == "provoked")),
             "episode_wall_s_total": round(sum(float(r.get("wall_s") or 0) for r in records), 2),
             "ran_now": len(ran),
             "ran_now_steps": sum(int(r.get("steps") or 0) for r in ran),
@@ -593,8 +661,8 @@ def run_soak(episodes: int, seed: int = 0, start_index: int = 0, out_dir: str | 
     for index in wanted:  # a file from another version of the draw (or other data) must not be mixed in
         if index in existing and not _same_draw(existing[index], draw_episode(seed, index, max_steps)):
             raise SystemExit(f"{path}: episode {index} was drawn differently (another soak version or data root); use another --out")
-    todo = [i for i in wanted if i not in existing]
-    records = {i: existing[i] for i in wanted if i in existing}
+    todo = [i for i in wanted if existing.get(i, {}).get("status") not in STATUSES]  # missing, or of an older status
+    records = {i: existing[i] for i in wanted if existing.get(i, {}).get("status") in STATUSES}
     from tqdm import tqdm
 
     log = EpisodeLog(path)
@@ -607,7 +675,7 @@ def run_soak(episodes: int, seed: int = 0, start_index: int = 0, out_dir: str | 
                 records[int(record["index"])] = record
                 status[record.get("status")] += 1
                 bar.update(1)
-                bar.set_postfix(ok=status["ok"], skipped=status["skipped"], failed=status["failed"], refresh=False)
+                bar.set_postfix(ok=status["ok"], provoked=status["provoked"], failed=status["failed"], refresh=False)
                 if on_record is not None:
                     on_record(record)
     finally:
@@ -653,17 +721,33 @@ def _as_completed(pool, jobs: list[tuple[int, int, int]]) -> Iterable[dict[str, 
         yield future.result()
 
 
+def _provoked_text(counts: dict[str, int]) -> str:
+    by_name = {entry.name: entry.provoked_by for entry in PROVOKED_ERRORS}
+    return "; ".join(f"{name} {count} ({by_name.get(name, 'not listed')})" for name, count in sorted(counts.items())) or "none"
+
+
 def format_summary(summary: dict[str, Any]) -> str:
     lines = [
         f"episodes {summary['episodes']} ({summary['ran_now']} run now), steps {summary['steps']}",
-        f"ok {summary['ok']}, skipped {summary['skipped']} ({100 * summary['skipped_share']:.1f} %), failed {summary['failed']}",
+        f"ok {summary['ok']}, provoked {summary['provoked']} ({100 * summary['provoked_share']:.1f} %), failed {summary['failed']}",
         f"failures by kind: {summary['failures_by_kind'] or 'none'}",
-        f"skips by error: {summary['skips_by_error'] or 'none'}",
+        f"provoked on purpose (PROVOKED_ERRORS): {_provoked_text(summary['provoked_by_kind'])}",
         f"wall time {summary['wall_s']:.1f} s now ({summary['episodes_per_s']} episodes/s); "
         f"episode wall time summed over the range {summary['episode_wall_s_total']:.1f} s",
         f"covered: {len(summary['env_ids'])} env ids, {len(summary['map_kinds'])} map kinds, {len(summary['policies'])} policies",
     ]
     return "\n".join(lines)
+
+
+def format_failure(record: dict[str, Any]) -> str:
+    """A failed episode in three lines: kind, step, exception type (or violation) and message; the case; the replay command."""
+    kind, message = record.get("failure_kind"), record.get("message")
+    error = message if str(kind).startswith("exception:") else f"Violation {kind}: {message}"  # an exception's message starts with its type
+    case = {key: record.get(key) for key in ("env_id", "map", "policy", "policy_config", "seed", "step_budget", "registered_config", "config")}
+    return (f"FAILED #{record['index']} {kind} at step {record.get('failure_step')}: {error}\n"
+            f"  case: {json.dumps(_plain(case), sort_keys=True)}\n"
+            f"  replay: python benchmarks/soak.py --seed {record.get('soak_seed')} --max-steps {record.get('max_steps_bound')} "
+            f"--start-index {record['index']} --episodes 1 --out /tmp/soak-replay-{record['index']}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -680,12 +764,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     result = run_soak(args.episodes, args.seed, args.start_index, args.out, args.workers, args.max_steps, not args.no_progress)
     print(format_summary(result.summary()))
-    for record in result.failed[:20]:
-        print(f"FAILED #{record['index']} {record.get('env_id')} {record.get('map', {}).get('kind')} {record.get('policy')} "
-              f"step {record.get('failure_step')}: {record.get('failure_kind')}: {record.get('message')}")
-    if result.failed:
-        print(f"replay one: python benchmarks/soak.py --seed {args.seed} --max-steps {args.max_steps} "
-              f"--start-index {result.failed[0]['index']} --episodes 1 --out /tmp/soak-replay")
+    for record in result.failed:
+        print(format_failure(record))
     return 1 if result.failed else 0
 
 
