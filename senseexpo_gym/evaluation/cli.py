@@ -43,6 +43,10 @@ PROG = "senseexpo-bench"
 #: 1000 steps, two worker processes, the non-learned "smoothing" predictor unless --predictor is
 #: given (21-34 s on the shared 2 cores with the 5 registered policies; with SenseExpoNet-S 71-88 s).
 QUICK_MAX_STEPS = 1000
+#: The ``--max-steps`` default outside ``--quick`` when any map is a real map (a collection such as kth, mrpb or
+#: houseexpo, or a map file): the 3000-step cap of every results doc (``docs/results/``), so a run ends by the env's
+#: rule (``exploration_complete``) as theirs do. Procedural maps alone keep :data:`QUICK_MAX_STEPS`.
+REAL_MAP_MAX_STEPS = 3000
 QUICK_WORKERS = 2
 QUICK_PREDICTOR = "smoothing"
 #: MapEx predicts the global map with LaMa: outside --quick its planner gets the shipped LaMa-S
@@ -117,6 +121,25 @@ def parse_maps(values: Sequence[str]) -> list[MapSpec]:
     return maps
 
 
+def default_max_steps(maps: Sequence[MapSpec]) -> int:
+    """The ``--max-steps`` default: :data:`REAL_MAP_MAX_STEPS` when any map is not procedural, else :data:`QUICK_MAX_STEPS`."""
+    real = any(spec.env_overrides.get("map_source") != "procedural" for spec in maps)
+    return REAL_MAP_MAX_STEPS if real else QUICK_MAX_STEPS
+
+
+def chosen_maps(args: argparse.Namespace) -> tuple[list[MapSpec], bool]:
+    """The maps a run goes over and whether it is ``--quick`` (also when no ``--maps`` is given: then the quick maps)."""
+    quick = bool(args.quick or not args.maps)
+    return (quick_maps() if quick else parse_maps(args.maps)), quick
+
+
+def resolve_max_steps(args: argparse.Namespace, maps: Sequence[MapSpec], quick: bool) -> int:
+    """``--max-steps`` when given, else :data:`QUICK_MAX_STEPS` with ``--quick`` and :func:`default_max_steps` of ``maps`` otherwise."""
+    if args.max_steps is not None:
+        return args.max_steps
+    return QUICK_MAX_STEPS if quick else default_max_steps(maps)
+
+
 def check_env_id(env_id: str) -> None:
     """A :class:`ConfigError` naming ``env_id`` when it is not a registered Gymnasium id."""
     import gymnasium as gym
@@ -176,7 +199,9 @@ def build_parser() -> argparse.ArgumentParser:
                              "'seeds: [0, 1, 2]'; one policy per combination, named like senseexpo_frontier[switch_margin=0.2]")
     parser.add_argument("--seeds", nargs="+", type=int, default=None, help="episode seeds (env and policy; default 0, or the sweep file's)")
     parser.add_argument("--starts", nargs="+", type=int, help="published start indices (default: every published start of each map)")
-    parser.add_argument("--max-steps", type=int, default=QUICK_MAX_STEPS, help="time steps before an episode is truncated")
+    parser.add_argument("--max-steps", type=int, default=None,
+                        help=f"time steps before an episode is truncated (default {REAL_MAP_MAX_STEPS} when a map is a real map, "
+                             f"a collection or a file, as in docs/results/; {QUICK_MAX_STEPS} on procedural maps and with --quick)")
     parser.add_argument("--workers", type=int, default=None,
                         help=f"parallel workers (default 1; {QUICK_WORKERS} with --quick): processes, or the CPUs of a local Ray instance")
     parser.add_argument("--backend", default="local", choices=BACKENDS,
@@ -206,10 +231,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def run_benchmark(args: argparse.Namespace) -> int:
     """Check every input and the output folder, run the episodes, write the tables and figures; the exit status."""
-    quick = args.quick or not args.maps
     check_executor_flags(args.backend, args.address)
     check_env_id(args.env_id)
-    maps = quick_maps() if quick else parse_maps(args.maps)
+    maps, quick = chosen_maps(args)
     policies, seeds = policies_and_seeds(args)
     names = [spec.name for spec in policies]
     if args.reference is not None and args.reference not in names:
@@ -218,7 +242,8 @@ def run_benchmark(args: argparse.Namespace) -> int:
     predictor = args.predictor or (QUICK_PREDICTOR if quick else None)
     env_overrides = {"predictor": predictor} if predictor else {}
     out = Path(args.out)
-    config = EvaluationConfig(env_id=args.env_id, env_overrides=env_overrides, max_steps=args.max_steps, workers=workers,
+    max_steps = resolve_max_steps(args, maps, quick)
+    config = EvaluationConfig(env_id=args.env_id, env_overrides=env_overrides, max_steps=max_steps, workers=workers,
                               out_dir=str(out), progress=not args.no_progress, backend=args.backend, address=args.address)
     env_predictor = _env_predictor_spec(args.env_id, env_overrides)
     if env_predictor is not None:  # the env builds it in every episode: a bad one would fail each episode, not the run
@@ -242,7 +267,7 @@ def run_benchmark(args: argparse.Namespace) -> int:
     errors = [e for e in result.episodes if e.termination == "error"]
     print(table.read_text())
     print(f"{describe_code()}: {result.resume.describe()}")
-    print(f"{len(result.episodes)} episodes ({len(errors)} failed) -> {summaries}, {traces}, {table}")
+    print(f"{len(result.episodes)} episodes ({len(errors)} failed, at most {max_steps} steps each) -> {summaries}, {traces}, {table}")
     for figure in figures:
         print(f"figure: {figure}")
     for e in errors:
