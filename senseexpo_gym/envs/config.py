@@ -68,8 +68,9 @@ class ExplorationConfig:
         window_cells: side of the square local window fed to the predictor (cells).
         overview_cells: side of the fixed-size global overview image (cells of the image).
         predictor: registered predictor name (``"senseexpo-s-bce"``, the shipped SenseExpoNet-S fine-tuned with a
-            BCE term, the default: the SenseExpo planner explores fastest with it on the training floors, see
-            ``docs/results/real_floors/tuning_sensitivity.md``; ``"senseexpo-s"``, ``"unet-s"``, ``"smoothing"``,
+            BCE term, the default: chosen as the one the SenseExpo planner explored fastest with on training
+            floors; regenerated, it is faster to 80 % but slower to 90 % than ``"senseexpo-s"`` there, see
+            ``docs/results/real_floors/tuning_sensitivity.md``, section predictors; ``"senseexpo-s"``, ``"unet-s"``, ``"smoothing"``,
             ``"none"``, ...), a checkpoint
             path, or a :class:`~senseexpo_gym.predictors.base.Predictor` instance.
         predict_every_steps: run the predictor every this many steps (1 = every step).
