@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import socket
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -288,3 +290,17 @@ def test_backend_ray_without_ray_installed_gives_one_line_naming_the_fix(tmp_pat
     assert status == 2 and err.splitlines() == [
         "senseexpo-bench: error: --backend ray: the ray backend needs the ray package, which is not installed; "
         "install it with pip install 'senseexpo_gym[ray]'"], err
+
+
+def test_a_local_ray_run_starts_its_own_instance_whatever_ray_address_names(tmp_path):
+    """Without --address the Ray backend starts a new local instance; it never joins the cluster RAY_ADDRESS (or the
+    /tmp/ray record of an earlier `ray start`) names, which would refuse its num_cpus or hang on a dead head."""
+    pytest.importorskip("ray")
+    out = tmp_path / "run"
+    argv = [sys.executable, "-m", "senseexpo_gym.evaluation.cli", "--maps", "procedural:house:1", "--policies", "nearest_frontier",
+            "--seeds", "0", "--max-steps", "30", "--predictor", "none", "--backend", "ray", "--workers", "1", "--out", str(out), "--no-progress"]
+    env = {**os.environ, "RAY_ADDRESS": "127.0.0.1:9", "OMP_NUM_THREADS": "1"}
+    done = subprocess.run(argv, cwd=Path(__file__).resolve().parents[1], env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    (episode,) = EvaluationResult.load(out).episodes
+    assert episode.termination != "error" and episode.summary.steps <= 30

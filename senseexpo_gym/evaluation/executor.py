@@ -137,8 +137,8 @@ class RayExecutor(EpisodeExecutor):
         ray = self.ray
         if not ray.is_initialized():
             options: dict[str, Any] = {"logging_level": logging.WARNING}
-            if self.address is None:
-                options.update(num_cpus=self.workers, include_dashboard=False)
+            if self.address is None:  # a new local instance: never one named by RAY_ADDRESS or left by an earlier `ray start`
+                options.update(address="local", num_cpus=self.workers, include_dashboard=False)
             else:  # joining a cluster: its head decides the CPUs and the dashboard
                 probe_head(self.address)
                 options["address"] = self.address
