@@ -39,7 +39,7 @@ from senseexpo_gym.evaluation.results import EpisodeRecord
 from senseexpo_gym.evaluation.runner import EvaluationConfig, MapSpec, PolicySpec, evaluate
 from senseexpo_gym.policies import SenseExpoFrontierConfig
 from tuning_common import (
-    REFERENCE, command_line, episode_minutes, paired_row, read_sections, shipped_defaults, table, training_maps, write_sections,
+    LEVELS, REFERENCE, command_line, episode_minutes, paired_row, read_sections, shipped_defaults, table, training_maps, write_sections,
 )
 
 SCRIPT = "benchmarks/tune_senseexpo.py"
@@ -49,7 +49,6 @@ BASE: dict[str, Any] = shipped_defaults(SenseExpoFrontierConfig)
 #: The env settings the sections run in (and the env section varies): the shipped env defaults.
 ENV_FIELDS = ("predictor", "predict_every_steps", "window_cells")
 ALGORITHM1: dict[str, Any] = {"variant": "algorithm1"}
-LEVELS = (0.5, 0.8, 0.9, 0.95, 0.99)
 
 
 def env_defaults() -> dict[str, Any]:

@@ -30,7 +30,7 @@ from senseexpo_gym.evaluation.predictor_identity import benchmark_policy_name, w
 from senseexpo_gym.evaluation.runner import EvaluationConfig, PolicySpec, evaluate
 from senseexpo_gym.policies.known_map_tour import CEILING_VARIANTS
 from senseexpo_gym.policies import ExplorationPolicy, make_policy
-from tuning_common import REFERENCE, paired_row, table, training_maps
+from tuning_common import LEVELS, REFERENCE, paired_row, table, training_maps
 
 #: The configuration every sweep varies around: the shipped defaults, spelled out so the table says what it varied.
 BASE: dict[str, Any] = {"dbscan_eps_m": 0.3, "max_cluster_extent_m": 3.0, "gain_radius_m": 8.0, "unpredicted_free_weight": 0.5,
@@ -42,7 +42,6 @@ SWEEP: dict[str, list[Any]] = {
     "max_tour_viewpoints": [80],
     "switch_margin": [0.3],
 }
-LEVELS = (0.5, 0.8, 0.9, 0.95, 0.99)
 #: The known-map ceiling (benchmark only: it reads the ground truth): its race and its finish variant.
 CEILINGS = CEILING_VARIANTS
 GREEDY = "senseexpo_frontier"

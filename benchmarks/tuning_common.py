@@ -21,12 +21,14 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from senseexpo_gym.atomic import atomic_write_bytes
-from senseexpo_gym.evaluation.results import EpisodeRecord
+from senseexpo_gym.evaluation.results import COVERAGE_THRESHOLDS, EpisodeRecord
 from senseexpo_gym.evaluation.runner import MapSpec, procedural_maps
 from senseexpo_gym.errors import ConfigError
 from senseexpo_gym.loaders import kth_xml_training_floors, refuse_test_maps
 
 REFERENCE = "nearest_frontier"
+#: The observed-coverage levels the tuning tables report (each one of the summaries' COVERAGE_THRESHOLDS).
+LEVELS = (0.5, 0.8, 0.9, 0.95, 0.99)
 
 
 def shipped_defaults(config_class: type) -> dict[str, Any]:
@@ -48,17 +50,12 @@ def training_maps(floors: int, procedural: int, seed: int, data_root: str | None
     return maps
 
 
-def first_step_at(trace: dict[str, list], column: str, level: float) -> int | None:
-    """First T at which ``trace[column]`` reaches ``level`` (None if never)."""
-    for t, value in zip(trace["T"], trace[column]):
-        if value >= level:
-            return int(t)
-    return None
-
-
 def paired_row(episodes: Iterable[EpisodeRecord], policy: str, levels: Sequence[float], reference: str = REFERENCE) -> dict[str, Any]:
     """Paired mean ratios T_policy / T_reference at every level and for the steps to the end, the pairs, the capped
-    episodes and the policy's mean final coverage over the pairs (failed episodes left out)."""
+    episodes and the policy's mean final coverage over the pairs (failed episodes left out); times from the episodes' summaries."""
+    unknown = [level for level in levels if level not in COVERAGE_THRESHOLDS]
+    if unknown:
+        raise ConfigError(f"coverage levels {unknown}: the episode summaries hold times to {list(COVERAGE_THRESHOLDS)} only")
     by_key: dict[tuple, dict[str, EpisodeRecord]] = {}
     for record in episodes:
         if record.termination != "error":
@@ -68,7 +65,7 @@ def paired_row(episodes: Iterable[EpisodeRecord], policy: str, levels: Sequence[
     for level in levels:
         ratios = []
         for mine, theirs in pairs:
-            a, b = first_step_at(mine.trace, "coverage", level), first_step_at(theirs.trace, "coverage", level)
+            a, b = mine.summary.time_to_coverage[str(level)], theirs.summary.time_to_coverage[str(level)]
             if a is not None and b is not None and b > 0:
                 ratios.append(a / b)
         row[level] = (float(np.mean(ratios)) if ratios else math.nan, len(ratios))

@@ -21,25 +21,14 @@ no table can show an oracle row under a plain policy name.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any, Iterable
 
 from senseexpo_gym.evaluation.fingerprint import checkpoint_files, file_sha256
+from senseexpo_gym.evaluation.results import PREDICTOR_SEPARATOR, predictor_label
 from senseexpo_gym.predictors.registry import is_benchmark_only
 
 #: Joins the members of an ensemble (and their hashes) in one column.
-SEPARATOR = ";"
-
-
-def predictor_label(spec: Any) -> str:
-    """A predictor spec as a results column shows it: a name or path as given, an instance by its ``name``, "" for None."""
-    if spec is None:
-        return ""
-    if isinstance(spec, (list, tuple)):
-        return SEPARATOR.join(predictor_label(member) for member in spec)
-    if isinstance(spec, (str, Path)):
-        return str(spec)
-    return str(getattr(spec, "name", type(spec).__name__))
+SEPARATOR = PREDICTOR_SEPARATOR
 
 
 def predictor_sha256(spec: Any) -> str:

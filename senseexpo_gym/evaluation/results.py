@@ -70,6 +70,8 @@ EPISODES_FOLDER = "episodes"
 #: Summary columns naming the predictors of an episode (:mod:`senseexpo_gym.evaluation.predictor_identity`): the env's
 #: predictor and the policy's (its own, else the env's), each with its checkpoint's content SHA-256 ("" when no file).
 PREDICTOR_COLUMNS = ("env_predictor", "env_predictor_sha256", "policy_predictors", "policy_predictors_sha256")
+#: Joins the members of an ensemble (and their hashes) in one predictor column.
+PREDICTOR_SEPARATOR = ";"
 #: What tells two runs of a policy apart when summaries are merged (:func:`merge_summary_rows`).
 RUN_IDENTITY_COLUMNS = ("policy", *PREDICTOR_COLUMNS)
 
@@ -467,18 +469,23 @@ def _manifest_predictors(out_dir: Path) -> tuple[set[str], Any, dict[str, Any]]:
         return set(), None, {}
 
 
-def _stored_label(spec: Any) -> str:
-    """A predictor spec as ``run.json`` stored it, as a column value (``;`` joins an ensemble; "" for none stored)."""
+def predictor_label(spec: Any) -> str:
+    """A predictor spec as a results column shows it: a name or path as given, an instance by its ``name``, "" for None;
+    the members of an ensemble joined by :data:`PREDICTOR_SEPARATOR`."""
     if spec is None:
         return ""
-    return ";".join(str(s) for s in spec) if isinstance(spec, list) else str(spec)
+    if isinstance(spec, (list, tuple)):
+        return PREDICTOR_SEPARATOR.join(predictor_label(member) for member in spec)
+    if isinstance(spec, (str, Path)):
+        return str(spec)
+    return str(getattr(spec, "name", type(spec).__name__))
 
 
 def _predictors_from_manifest(record: "EpisodeRecord", env_predictor: Any, policies: dict[str, Any]) -> dict[str, str]:
     """The predictor columns of an older episode file from its run's manifest; hashes empty (the contents then are unknown)."""
     own = (policies.get(record.key.policy) or {}).get("predictor")
-    return {"env_predictor": _stored_label(env_predictor), "env_predictor_sha256": "",
-            "policy_predictors": _stored_label(own if own is not None else env_predictor), "policy_predictors_sha256": ""}
+    return {"env_predictor": predictor_label(env_predictor), "env_predictor_sha256": "",
+            "policy_predictors": predictor_label(own if own is not None else env_predictor), "policy_predictors_sha256": ""}
 
 
 def merge_summary_rows(tables: Iterable[Sequence[dict[str, Any]]]) -> list[dict[str, Any]]:
