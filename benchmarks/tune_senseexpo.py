@@ -115,6 +115,13 @@ SECTIONS: dict[str, Section] = {
         "SenseExpoNet-S `senseexpo-s`, and the same with the temperature fitted on kth-val, `senseexpo-s-calibrated`). "
         "Nearest frontier ignores the predictor; its episodes in the base env are the reference.",
         predictors=("senseexpo-s", "senseexpo-s-calibrated")),
+    "finish": Section(
+        "Leaving an area: pockets first, or the race",
+        "A gain race leaves small pockets behind (room corners beside a door, frontiers with a predicted wall behind "
+        "them, which the planner's frontier set leaves out) and comes back for each at the end. With "
+        "`leave_clear_radius_m` > 0, before heading for a goal farther than that, the nearest region of the env's end "
+        "rule within that many path metres is visited first (`0.0`: never; the default is in `base`).",
+        planner=one_at_a_time({"leave_clear_radius_m": [0.0, 4.0]})),
 }
 
 

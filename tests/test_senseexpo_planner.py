@@ -9,7 +9,7 @@ import pytest
 import senseexpo_gym  # noqa: F401  (registers the env ids)
 from senseexpo_gym.core.grid import FREE, OCCUPIED, UNKNOWN
 from senseexpo_gym.errors import ConfigError, PredictorError
-from senseexpo_gym.loaders import list_collection
+from senseexpo_gym.loaders import kth_xml_training_floors, list_collection
 from senseexpo_gym.policies import SenseExpoFrontierConfig, SenseExpoFrontierPolicy, make_policy
 from senseexpo_gym.predictors.oracle import OraclePredictor, ground_truth_window
 from scenes import RES_M, brute_force_boundary, info_for, planner_view, random_belief, run_policy
@@ -88,7 +88,7 @@ def test_a_door_with_a_predicted_wall_right_behind_is_no_frontier_and_a_big_gain
     # right door: one unknown column, predicted wall -> no frontier; left: a big predicted-free room, farther.
     observed, predicted = corridor_scene(p_left=0.05, p_right=0.95, right_depth=3)
     view = make_view(observed, predicted, robot_rc=(15, 45))
-    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.0, utility="difference", gain_weight_m2_per_m=0.1))
+    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.0, leave_clear_radius_m=0.0, utility="difference", gain_weight_m2_per_m=0.1))
     points = policy.frontier_points(observed, predicted)
     assert points[:, 20].any() and not points[:, 49].any()
     policy.act(None, info_for(view))
@@ -103,17 +103,17 @@ def test_a_door_with_a_predicted_wall_right_behind_is_no_frontier_and_a_big_gain
 
 
 def test_weight_trades_gain_for_path_cost():
-    """The utility's trade-off, with closing out switched off so that only the utility decides."""
+    """The utility's trade-off, with closing out and pockets-first switched off so that only the utility decides."""
     # left room deep (gain 15 m² at 0.05), right room shallow (gain 4.75 m²); the robot is by the right door
     observed, predicted = corridor_scene(p_left=0.05, p_right=0.05, right_depth=5)
     view = make_view(observed, predicted, robot_rc=(15, 46))
-    greedy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.0, utility="difference", gain_weight_m2_per_m=0.1, gain_radius_m=5.0))
+    greedy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.0, leave_clear_radius_m=0.0, utility="difference", gain_weight_m2_per_m=0.1, gain_radius_m=5.0))
     greedy.act(None, info_for(view))
     assert greedy.goal.cell_rc[1] == 20
-    thrifty = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.0, utility="difference", gain_weight_m2_per_m=8.0, gain_radius_m=5.0))
+    thrifty = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.0, leave_clear_radius_m=0.0, utility="difference", gain_weight_m2_per_m=8.0, gain_radius_m=5.0))
     thrifty.act(None, info_for(view))
     assert thrifty.goal.cell_rc[1] == 49
-    ratio = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.0, utility="ratio", gain_radius_m=5.0))
+    ratio = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.0, leave_clear_radius_m=0.0, utility="ratio", gain_radius_m=5.0))
     clusters, _ = ratio.score_by_gain(view, ratio.frontier_points(observed, predicted), 3,
                                       np.isfinite(view.cost_weights), observed == FREE)
     np.testing.assert_allclose(clusters.utilities, clusters.gains_m2 / np.maximum(clusters.costs_m, 1.0) - 1e-9 * clusters.costs_m)
@@ -122,7 +122,7 @@ def test_weight_trades_gain_for_path_cost():
 def test_reselects_when_the_prediction_updates_with_hysteresis():
     observed, predicted = corridor_scene(p_left=0.05, p_right=0.05, right_depth=20)
     view = make_view(observed, predicted, robot_rc=(15, 35), prediction_count=1)
-    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.0, utility="difference", gain_weight_m2_per_m=0.1, switch_margin=0.2))
+    policy = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.0, leave_clear_radius_m=0.0, utility="difference", gain_weight_m2_per_m=0.1, switch_margin=0.2))
     policy.act(None, info_for(view))
     first = policy.goal.cell_rc
     assert first[1] in (20, 49)
@@ -154,6 +154,35 @@ def test_reselects_when_the_prediction_updates_with_hysteresis():
     assert literal.goal.cell_rc == kept
 
 
+def test_a_pocket_by_the_robot_is_visited_before_leaving_for_a_farther_goal():
+    """leave_clear_radius_m: the right door (a predicted wall behind it, so no frontier of F, but a region of the env's
+    end rule 0.4 m away) comes before the big room 2.5 m away; with the radius off, or shorter than the way to the
+    pocket, the gain decides alone (closing out is off: the left room's 1.9 m² would trigger it)."""
+    observed, predicted = corridor_scene(p_left=0.05, p_right=0.95, right_depth=3)
+    view = make_view(observed, predicted, robot_rc=(15, 45))
+    leaving = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(leave_clear_radius_m=1.0, closeout_gain_m2=0.0))
+    leaving.act(None, info_for(view))
+    assert leaving.goal.source == "open_region" and leaving.goal.cell_rc[1] == 49
+    for radius_m in (0.0, 0.2):  # off; shorter than the 0.4 m to the pocket
+        racing = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(leave_clear_radius_m=radius_m, closeout_gain_m2=0.0))
+        racing.act(None, info_for(view))
+        assert racing.goal.source == "predicted" and racing.goal.cell_rc[1] == 20
+    # a goal within the radius is no leaving: the gain decides
+    near = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(leave_clear_radius_m=3.0, closeout_gain_m2=0.0))
+    near.act(None, info_for(view))
+    assert near.goal.source == "predicted" and near.goal.cell_rc[1] == 20
+
+
+def test_clearing_pockets_before_leaving_ends_a_training_floor_by_the_envs_rule():
+    floor = next(p for p in kth_xml_training_floors() if p.stem == "0510030938_A_40_1_102")
+    env = gymnasium.make("SenseExpo-v0", predictor="none", max_steps=1500, map_source="file", map_path=str(floor), start_mode="random")
+    policy = make_policy("senseexpo_frontier", leave_clear_radius_m=6.0)
+    info = run_policy(env, policy, 1500, seed=0)["last"]
+    assert info["exploration_complete"] and info["step"] < 1500, (info["step"], info["coverage"])
+    assert info["coverage"] >= 0.99
+    env.close()
+
+
 def test_config_errors_name_the_field():
     with pytest.raises(ConfigError, match="variant"):
         SenseExpoFrontierConfig(variant="fast")
@@ -163,6 +192,8 @@ def test_config_errors_name_the_field():
         SenseExpoFrontierConfig(gain_radius_m=0)
     with pytest.raises(ConfigError, match="unpredicted_free_weight"):
         SenseExpoFrontierConfig(unpredicted_free_weight=1.5)
+    with pytest.raises(ConfigError, match="leave_clear_radius_m"):
+        SenseExpoFrontierConfig(leave_clear_radius_m=-1.0)
 
 
 # ---------------------------------------------------------------------- the oracle predictor

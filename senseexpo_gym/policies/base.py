@@ -217,13 +217,20 @@ def planner_view_of(info: Mapping[str, Any]) -> PlannerView:
     return view
 
 
-def nearest_open_frontier_goal(view: PlannerView, allowed: np.ndarray, min_region_cells: int, source: str = "observed") -> FrontierGoal | None:
+def nearest_open_frontier_goal(view: PlannerView, allowed: np.ndarray, min_region_cells: int, source: str = "observed",
+                               within_m: float | None = None) -> FrontierGoal | None:
     """The frontier region of at least ``min_region_cells`` whose goal cell is nearest by path cost (None: none left).
 
     Nearest frontier's choice (Yamauchi 1997), and every policy's fallback with the env's
-    ``min_frontier_region_cells`` (:mod:`senseexpo_gym.core.completion`).
+    ``min_frontier_region_cells`` (:mod:`senseexpo_gym.core.completion`). With ``within_m``, only a region whose goal
+    is at most that many path metres away counts (None when there is none that near).
     """
     candidates = open_frontier_goals(view.observed, allowed, min_region_cells)
+    if within_m is not None and candidates:  # a path is never shorter than the straight line: a cheap first cut
+        centre_r, centre_c = view.robot_cell
+        reach_cells = within_m / view.resolution_m
+        candidates = [(cell, members) for cell, members in candidates
+                      if math.hypot(cell[0] - centre_r, cell[1] - centre_c) <= reach_cells]
     if not candidates:
         return None
     targets = np.array([cell for cell, _ in candidates], dtype=np.int64)
@@ -231,7 +238,7 @@ def nearest_open_frontier_goal(view: PlannerView, allowed: np.ndarray, min_regio
     field = path_cost_field_m(view.cost_weights, view.robot_cell, view.resolution_m, targets, stop_at_first_target=True)
     costs = field[targets[:, 0], targets[:, 1]]
     best = int(np.argmin(costs))
-    if not np.isfinite(costs[best]):
+    if not np.isfinite(costs[best]) or (within_m is not None and costs[best] > within_m):
         return None
     cell, members = candidates[best]
     return FrontierGoal(cell_rc=cell, members_rc=members, score=-float(costs[best]), source=source)

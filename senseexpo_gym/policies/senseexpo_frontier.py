@@ -25,6 +25,10 @@
    out because a wall is predicted behind them; so the goal is then the nearest region of the
    env's rule (:mod:`senseexpo_gym.core.completion`), as nearest frontier would choose, instead
    of a tour by utility that criss-crosses the floor between far specks and never visits those.
+   *Leaving an area* (``leave_clear_radius_m``): when the chosen goal lies farther than the radius, a region of the
+   env's rule within that many path metres is visited first, so the small pockets a gain race leaves behind (room
+   corners beside a door, a frontier with a predicted wall behind it, which ``F`` leaves out) are not a trip back
+   at the end. A larger radius trades the race for the finish (``tuning_sensitivity.md``, section ``finish``).
 6. *Re-selection*: whenever the prediction updated since the goal was chosen
    (``PlannerView.prediction_count``), all clusters are scored again and the robot switches
    only when the best utility beats the current goal's by ``switch_margin`` (a fraction of the
@@ -129,6 +133,13 @@ class SenseExpoFrontierConfig(PolicyConfig):
             fef3296, 6 training episodes) 3 m² left T80 / T90 / T95 unchanged and cut the steps to the
             episode's end from 1.75x to 1.42x nearest frontier's (10 m² cut more, 1.32x, but cost 2.7 %
             at T90); tuning_sensitivity.md's closeout section has the figures at the current code.
+        leave_clear_radius_m: prediction_gain only: before heading for a goal farther than this (straight-line metres),
+            visit the nearest region of the env's exploration-complete rule within this many path metres (0 = never);
+            see *Leaving an area* in the module docstring. When it was chosen (48 episodes: two seeded sets of 8
+            training maps, 11 KTH XML training floors and 2 procedural ones in all, seeds 0-2, env predictor
+            senseexpo-s-bce) 2 m left T80 about unchanged (0.734 vs 0.729 of nearest frontier's steps), T90 0.891
+            vs 0.902, and cut the steps to the end from 1.56x to 1.36x nearest frontier's; 3 m ended about as soon
+            (1.34x) at a worse T80 (0.776), 4 m sooner still on one set (1.19x) at T80 0.96.
     """
 
     variant: str = "prediction_gain"
@@ -149,6 +160,7 @@ class SenseExpoFrontierConfig(PolicyConfig):
     reselect_tabu_radius_m: float = 2.0
     reselect_tabu_after: int = 2
     closeout_gain_m2: float = 3.0
+    leave_clear_radius_m: float = 2.0
 
     def _check(self, name: str, value: Any) -> str | None:
         if name == "variant" and value not in VARIANTS:
@@ -165,7 +177,8 @@ class SenseExpoFrontierConfig(PolicyConfig):
             return "must be a positive number of metres"
         if name == "dbscan_min_samples" and not (isinstance(value, int) and value >= 1):
             return "must be an integer >= 1"
-        if name in ("distance_weight_m2_per_m", "gain_weight_m2_per_m", "switch_margin", "closeout_gain_m2") and not (is_real(value) and value >= 0):
+        if name in ("distance_weight_m2_per_m", "gain_weight_m2_per_m", "switch_margin", "closeout_gain_m2", "leave_clear_radius_m") and not (
+                is_real(value) and value >= 0):
             return "must be a finite number >= 0"
         if name == "reselect_tabu_steps" and not (isinstance(value, int) and not isinstance(value, bool) and value >= 0):
             return "must be an integer >= 0"
@@ -366,10 +379,23 @@ class SenseExpoFrontierPolicy(ExplorationPolicy):
             k, utility, extra_cost = self._best_cluster(view, clusters, extra)
             if extra is not None and np.isfinite(extra_cost):
                 current_utility = self._current_utility(view, clusters, current, extra_cost)
+            if k is not None and source == "predicted" and self.config.leave_clear_radius_m > 0:
+                pocket = self._pocket_before_leaving(view, allowed, clusters.goal_cells[k])
+                if pocket is not None:
+                    return pocket, current_utility
             if k is not None:
                 cell = tuple(int(v) for v in clusters.goal_cells[k])
                 return FrontierGoal(cell_rc=cell, members_rc=clusters.members_rc[k], score=utility, source=source), current_utility
         return None, current_utility
+
+    def _pocket_before_leaving(self, view: PlannerView, allowed: np.ndarray, goal_rc: np.ndarray) -> FrontierGoal | None:
+        """The nearest region of the env's rule within ``leave_clear_radius_m`` path metres when ``goal_rc`` lies farther
+        than that (straight line) from the robot, else None (see *Leaving an area* in the module docstring)."""
+        radius_m = self.config.leave_clear_radius_m
+        robot_r, robot_c = view.robot_cell
+        if math.hypot(float(goal_rc[0]) - robot_r, float(goal_rc[1]) - robot_c) * view.resolution_m <= radius_m:
+            return None
+        return nearest_open_frontier_goal(view, allowed, view.min_frontier_region_cells, source=OPEN_REGION, within_m=radius_m)
 
     def closing_out(self, clusters: FrontierClusters) -> bool:
         """True when predicted-frontier clusters with a goal exist but none is predicted to open ``closeout_gain_m2``.
