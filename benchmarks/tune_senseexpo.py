@@ -234,9 +234,9 @@ def head_text(blocks: dict[str, tuple[dict[str, Any], str]], commands: dict[str,
         "(nearest frontier's in brackets). One parameter (or group) is varied at a time around `base`.", "",
         "`base` = every field of `SenseExpoFrontierConfig` at its shipped default (read from the class): "
         + ", ".join(f"`{k}={v!r}`" for k, v in BASE.items()) + "; env: " + ", ".join(f"`{k}={v!r}`" for k, v in env.items())
-        + ". Times: one worker (`OMP_NUM_THREADS=1`) on a 2-core machine shared with other work; *episode compute* is the "
+        + ". Times: *wall* with the workers its command names (`OMP_NUM_THREADS=1` each) on a 2-core machine shared with other work; *episode compute* is the "
         "sum of the episodes' own wall clocks, so it is a section's cost from scratch even where episodes were reused.", "",
-        "| section | status | regenerate with | time, one worker |", "|---|---|---|---|",
+        "| section | status | regenerate with | time |", "|---|---|---|---|",
     ]
     for name in SECTIONS:
         meta = blocks.get(name, ({}, ""))[0]
