@@ -136,7 +136,8 @@ def test_senseexpo_done_only_when_no_observed_frontier_remains():
 
 def test_senseexpo_closes_out_like_nearest_frontier_when_the_prediction_shows_nothing_worth_a_detour():
     """A far frontier with a tiny predicted gain, and a near one behind which a wall is predicted (so not in F):
-    by utility SenseExpo drives to the far one; closing out, it takes the near region of the env's rule."""
+    by utility SenseExpo drives to the far one; closing out, it takes the near region of the env's rule (pockets-first,
+    which would take the near region too, is off: this is the close-out's test)."""
     from senseexpo_gym.policies.base import OPEN_REGION
 
     observed = np.full((30, 60), OCCUPIED, np.uint8)
@@ -146,9 +147,9 @@ def test_senseexpo_closes_out_like_nearest_frontier_when_the_prediction_shows_no
     predicted = np.where(observed == FREE, 0.0, np.where(observed == OCCUPIED, 1.0, 0.5)).astype(np.float32)
     predicted[14, 10:14] = 0.95
     view = make_view(observed, predicted, robot_rc=(20, 6), was_predicted=np.ones(observed.shape, bool))
-    by_utility = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.0))
+    by_utility = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.0, leave_clear_radius_m=0.0))
     assert goal_cell(by_utility, view)[1] >= 48 and by_utility.goal.source == "predicted"
-    closing = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.5))
+    closing = SenseExpoFrontierPolicy(SenseExpoFrontierConfig(closeout_gain_m2=0.5, leave_clear_radius_m=0.0))
     cell = goal_cell(closing, view)
     assert closing.goal.source == OPEN_REGION and abs(cell[0] - 14) <= 1 and 9 <= cell[1] <= 14
     # A new prediction while closing out does not pull it back to the far speck.
