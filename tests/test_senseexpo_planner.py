@@ -173,10 +173,11 @@ def test_a_pocket_by_the_robot_is_visited_before_leaving_for_a_farther_goal():
     assert near.goal.source == "predicted" and near.goal.cell_rc[1] == 20
 
 
-def test_clearing_pockets_before_leaving_ends_a_training_floor_by_the_envs_rule():
+@pytest.mark.parametrize("leave_clear_radius_m", [2.0, 6.0])  # the shipped default, and a wide radius
+def test_clearing_pockets_before_leaving_ends_a_training_floor_by_the_envs_rule(leave_clear_radius_m: float):
     floor = next(p for p in kth_xml_training_floors() if p.stem == "0510030938_A_40_1_102")
     env = gymnasium.make("SenseExpo-v0", predictor="none", max_steps=1500, map_source="file", map_path=str(floor), start_mode="random")
-    policy = make_policy("senseexpo_frontier", leave_clear_radius_m=6.0)
+    policy = make_policy("senseexpo_frontier", leave_clear_radius_m=leave_clear_radius_m)
     info = run_policy(env, policy, 1500, seed=0)["last"]
     assert info["exploration_complete"] and info["step"] < 1500, (info["step"], info["coverage"])
     assert info["coverage"] >= 0.99
