@@ -3,9 +3,7 @@ and the known-map ceiling, each run to the env's end (3000-step cap), and what t
 
 Regenerates ``docs/results/tour/`` (``README.md`` tables, ``summaries.csv``, coverage curves)::
 
-    python benchmarks/explore_tour.py --out runs/tour --docs docs/results/tour --workers 2 \\
-        --stored docs/results/real_floors/summaries.csv docs/results/learned_frontier/summaries_kth.csv \\
-        docs/results/learned_frontier/summaries_mrpb.csv
+    python benchmarks/explore_tour.py --out runs/tour --docs docs/results/tour --workers 2
 
 Episodes: those of ``benchmarks/explore_real_floors.py`` (the 44 KTH test-floor starts: published MapEx starts on 4
 floors, seeded random starts 0-3 on the other 7; the 13 MRPB published starts), every policy on the same ones.
@@ -18,16 +16,24 @@ Runs (the env's predictor decides what the planners see; nearest frontier and th
 * ``--value-predictors`` (default ``none senseexpo-s senseexpo-s-bce oracle oracle-map``): both SenseExpo planners with
   each, named ``planner@predictor``: the prediction-value table pairs each with the same planner ``@none``.
 
-``--stored`` (one or more files) adds the rows of policies this script does not run (MapEx-style with the LaMa-S ensemble,
-``learned_frontier``) from a ``summaries.csv`` of ``explore_real_floors.py``, paired on the same episodes, for T50-T90
-and the end (those files have no T95 / T99); the table says where each row comes from. Re-running with the same
-``--out`` resumes; ``--report-only`` writes the tables of whatever has finished.
+* the comparison rows, with the env default predictor on the same episodes: ``mapex_ensemble`` (MapEx-style scoring
+  with the mean and variance of the LaMa-S ensemble ``--mapex-ensemble``, as in ``explore_real_floors.py``) and
+  ``learned_frontier``; ``--no-comparison`` leaves them out.
+
+Order of the runs: the default predictor's, then ``none`` (the prediction-value pairs of the targets), then the
+comparison rows, then the other value predictors, so a run stopped early has the rows that matter most.
+
+``--stored`` (one or more files) adds rows of older runs (``summaries.csv`` of ``explore_real_floors.py``), named
+``policy (stored)``, for T50-T90 and the end (those files have no T95 / T99); they pair only where their episodes are
+this run's (the report counts them). Re-running with the same ``--out`` resumes; ``--report-only`` writes the tables of
+whatever has finished.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import math
 import subprocess
 import sys
@@ -37,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from explore_real_floors import episode_sets
+from explore_real_floors import episode_sets, mapex_ensemble
 from senseexpo_gym.atomic import atomic_write_bytes
 from senseexpo_gym.envs.config import ExplorationConfig
 from senseexpo_gym.evaluation.plots import plot_all
@@ -50,6 +56,11 @@ LEVELS = (0.5, 0.8, 0.9, 0.95, 0.99)
 CEILINGS = CEILING_VARIANTS
 CEILING = "ceiling (known map)"
 PLANNERS = ("senseexpo_tour", "senseexpo_frontier")
+#: The comparison rows this script runs with the env default predictor (``comparison_policies``).
+COMPARISON_POLICIES = ("mapex_ensemble", "learned_frontier")
+#: The LaMa-S members of ``mapex_ensemble`` (trained on disjoint subsets of the KTH XML training floors).
+MAPEX_ENSEMBLE = ("lama-s-subset-0", "lama-s-subset-1", "lama-s-subset-2")
+#: Rows ``--stored`` may add, each named ``policy (stored)``.
 STORED_POLICIES = ("mapex_ensemble", "mapex", "learned_frontier@senseexpo-s-bce")
 #: The stored files' nearest frontier: the stored rows pair with this run's only where its episodes are the same.
 STORED_REFERENCE = "nearest_frontier (stored)"
@@ -65,6 +76,25 @@ def policies_for(predictor: str, default: str) -> list[PolicySpec | str]:
         ceilings = [PolicySpec(name, dict(overrides), base_policy="known_map_tour") for name, overrides in CEILINGS.items()]
         return ["nearest_frontier", *PLANNERS, *ceilings]
     return [PolicySpec(f"{p}@{predictor}", base_policy=p) for p in PLANNERS]
+
+
+def comparison_policies(ensemble: tuple[str, ...]) -> list[PolicySpec]:
+    """MapEx-style with the LaMa-S ensemble and ``learned_frontier``, both with the env's default predictor."""
+    return [PolicySpec("mapex_ensemble", {"predictor": list(ensemble), "uncertainty": "ensemble"},
+                       functools.partial(mapex_ensemble, tuple(ensemble))),
+            PolicySpec("learned_frontier", base_policy="learned_frontier")]
+
+
+def stages(default: str, value_predictors: list[str], comparison: tuple[str, ...] | None) -> list[tuple[str, str, list[PolicySpec | str]]]:
+    """(env predictor, folder suffix, policies) of every run, most important first (see the module docstring)."""
+    out = [(default, "", policies_for(default, default))]
+    rest = [q for q in value_predictors if q != default]
+    if "none" in rest:
+        out.append(("none", "", policies_for("none", default)))
+        rest.remove("none")
+    if comparison:
+        out.append((default, "__comparison", comparison_policies(comparison)))
+    return out + [(q, "", policies_for(q, default)) for q in rest]
 
 
 def episode_rows(result: EvaluationResult, default: str) -> list[dict[str, Any]]:
@@ -91,7 +121,7 @@ def stored_rows(path: str, policies: tuple[str, ...]) -> list[dict[str, Any]]:
                 continue
             t = {lv: (int(row[f"T_to_{round(lv * 100)}pct_observed"]) if row.get(f"T_to_{round(lv * 100)}pct_observed") else None)
                  for lv in LEVELS}
-            out.append({"policy": row["policy"], "dataset": row["dataset"], "key": (row["map"], row["start"], row["seed"]),
+            out.append({"policy": f"{row['policy']} (stored)", "dataset": row["dataset"], "key": (row["map"], row["start"], row["seed"]),
                         "T": t, "steps": int(row["steps"]), "capped": row["termination"] == "max_steps", "source": f"stored ({path})"})
     return out
 
@@ -165,7 +195,7 @@ def report(rows: list[dict[str, Any]], default: str, value_predictors: list[str]
              "(no reachable frontier left) or the 3000-step cap. *Gap closed*: (1 - ratio) / (1 - the ceiling's ratio), "
              "0 = nearest frontier, 1 = the known-map ceiling. The ceiling reads the ground truth (benchmark only); its row "
              f"is the better of {', '.join(CEILINGS)} per episode. Env predictor of the unmarked rows: `{default}`.",
-             "", "Row sources: " + "; ".join(sources) + ". Stored rows have no T95 / T99 (n/a)."]
+             "", "Row sources: " + "; ".join(sources) + (". Stored rows have no T95 / T99 (n/a)." if len(sources) > 1 else ".")]
     same = [r["key"] for r in rows if r["policy"] == STORED_REFERENCE
             and any(o["policy"] == "nearest_frontier" and o["key"] == r["key"] and o["dataset"] == r["dataset"] and o["steps"] == r["steps"]
                     and o["T"][0.9] == r["T"][0.9] for o in rows)]
@@ -173,7 +203,7 @@ def report(rows: list[dict[str, Any]], default: str, value_predictors: list[str]
     if total:
         lines += ["", f"Stored rows pair with this run's episodes: the stored nearest frontier equals this run's (steps and T90) "
                       f"on {len(same)} of {total} episodes."]
-    planners = [*PLANNERS, "nearest_frontier", *CEILINGS, CEILING, *STORED_POLICIES]
+    planners = [*PLANNERS, "nearest_frontier", *CEILINGS, CEILING, *COMPARISON_POLICIES, *(f"{p} (stored)" for p in STORED_POLICIES)]
     for dataset in sorted({r["dataset"] for r in rows}):
         present = [p for p in planners if any(r["policy"] == p and r["dataset"] == dataset for r in rows)]
         lines += ["", f"## {dataset}: against nearest frontier", ""]
@@ -196,7 +226,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--docs", default=None, help="where to write the tables and figures (e.g. docs/results/tour)")
     parser.add_argument("--datasets", nargs="+", default=["kth", "mrpb"], choices=["kth", "mrpb"])
     parser.add_argument("--value-predictors", nargs="*", default=["none", "senseexpo-s", "senseexpo-s-bce", "oracle", "oracle-map"])
-    parser.add_argument("--stored", nargs="*", default=[], help="summaries.csv files with the rows of MapEx-style and learned_frontier")
+    parser.add_argument("--mapex-ensemble", nargs="+", default=list(MAPEX_ENSEMBLE), help="LaMa-S checkpoints of mapex_ensemble")
+    parser.add_argument("--no-comparison", action="store_true", help="do not run mapex_ensemble and learned_frontier")
+    parser.add_argument("--stored", nargs="*", default=[], help="summaries.csv files of older runs (rows named 'policy (stored)')")
     parser.add_argument("--max-steps", type=int, default=3000)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--report-only", action="store_true", help="run nothing: the tables of the finished episodes")
@@ -204,21 +236,19 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     default = default_predictor()
     episodes = []
-    for predictor in [default, *(q for q in args.value_predictors if q != default)]:
+    comparison = None if args.no_comparison else tuple(args.mapex_ensemble)
+    for predictor, suffix, policies in stages(default, args.value_predictors, comparison):
         for label, env_id, maps, starts, seeds in episode_sets(args.datasets, [0]):
-            out = Path(args.out) / f"{label}__{predictor}"
+            out = Path(args.out) / f"{label}__{predictor}{suffix}"
             if args.report_only:
                 episodes += EvaluationResult.load(out).episodes if out.is_dir() else []
                 continue
-            print(f"== {label}, env predictor {predictor}: {len(maps)} maps", flush=True)
+            print(f"== {label}, env predictor {predictor}{suffix.replace('__', ', ')}: {len(maps)} maps", flush=True)
             config = EvaluationConfig(env_id=env_id, env_overrides={"predictor": predictor}, max_steps=args.max_steps,
                                       workers=args.workers, out_dir=str(out))
-            episodes += evaluate(policies_for(predictor, default), maps, starts, seeds, config).episodes
+            episodes += evaluate(policies, maps, starts, seeds, config).episodes
     result = EvaluationResult(episodes)
     stored = [row for path in args.stored for row in stored_rows(path, (*STORED_POLICIES, "nearest_frontier"))]
-    for row in stored:  # the stored reference: checked against this run's, not used
-        if row["policy"] == "nearest_frontier":
-            row["policy"] = STORED_REFERENCE
     rows = with_ceiling(episode_rows(result, default) + stored)
     docs = Path(args.docs or args.out)
     command = "python benchmarks/explore_tour.py " + " ".join(argv if argv is not None else sys.argv[1:])
