@@ -32,6 +32,7 @@ from senseexpo_gym.evaluation.executor import BACKENDS, RAY_INSTALL_HINT, check_
 from senseexpo_gym.evaluation.fingerprint import describe_code
 from senseexpo_gym.evaluation.learned import is_rl_policy, policy_spec
 from senseexpo_gym.evaluation.plots import plot_all
+from senseexpo_gym.evaluation.replay import REPLAY_FORMATS, check_replay_formats, render_replays
 from senseexpo_gym.evaluation.runner import (
     EvaluationConfig, MapSpec, PolicySpec, env_config_for, episode_policy_name, evaluate, parse_map_spec, procedural_maps,
 )
@@ -220,6 +221,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--quick", action="store_true", help="3 procedural houses + 2 procedural offices with the smoothing predictor, about a minute (the default without --maps)")
     parser.add_argument("--retry-errors", action="store_true", help="rerun the episodes a previous run recorded as failed (default: keep them as failures)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.add_argument("--replays", type=int, default=0, metavar="N",
+                        help="render N episodes per policy as replays under OUT/replays (re-simulated from their records)")
+    parser.add_argument("--replay-format", nargs="+", default=["gif"], choices=REPLAY_FORMATS, dest="replay_formats",
+                        help="replay formats (mp4 needs the replay extra: pip install 'senseexpo_gym[replay]')")
     return parser
 
 
@@ -233,6 +238,10 @@ def run_benchmark(args: argparse.Namespace) -> int:
     """Check every input and the output folder, run the episodes, write the tables and figures; the exit status."""
     check_executor_flags(args.backend, args.address)
     check_env_id(args.env_id)
+    if args.replays < 0:
+        raise ConfigError(f"--replays {args.replays}: must be >= 0 episodes per policy")
+    if args.replays:
+        check_replay_formats(args.replay_formats)
     maps, quick = chosen_maps(args)
     policies, seeds = policies_and_seeds(args)
     names = [spec.name for spec in policies]
@@ -270,6 +279,10 @@ def run_benchmark(args: argparse.Namespace) -> int:
     print(f"{len(result.episodes)} episodes ({len(errors)} failed, at most {max_steps} steps each) -> {summaries}, {traces}, {table}")
     for figure in figures:
         print(f"figure: {figure}")
+    if args.replays:
+        for episode_id, paths in render_replays(result.episodes, out / "replays", args.replays, args.replay_formats,
+                                                progress=not args.no_progress).items():
+            print(f"replay: {', '.join(map(str, paths))}")
     for e in errors:
         print(f"{PROG}: episode {e.key.episode_id} failed: {e.error}", file=sys.stderr)
     if errors:

@@ -1,9 +1,9 @@
 """The evaluation result schema: one JSON file per finished episode, tidy rows, summaries and the ratio table.
 
-Schema (``SCHEMA_VERSION`` = 2), one file ``<out>/episodes/<episode_id>.json`` per episode::
+Schema (``SCHEMA_VERSION`` = 3), one file ``<out>/episodes/<episode_id>.json`` per episode::
 
     {
-      "schema_version": 2,
+      "schema_version": 3,
       "key": {"policy": str, "map": str, "dataset": str, "start": int | null, "seed": int},
       "fingerprint": str,          # hash of everything that defines the episode (resume check)
       "provenance": {"code": str, "env": str, "policy": str, "checkpoints": str},  # the fingerprint's part hashes
@@ -19,12 +19,23 @@ Schema (``SCHEMA_VERSION`` = 2), one file ``<out>/episodes/<episode_id>.json`` p
         "prediction_accuracy": [float], "occupied_iou": [float], "path_length_m": [float],
         "step_wall_s": [float]     # wall-clock seconds of the step (policy act + env step; T=0: reset)
       },
+      "trajectory": {              # where the robot went and what it aimed at (Trajectory)
+        "x_m": [float], "y_m": [float], "heading_rad": [float],   # pose per trace step, rounded to 0.1 mm / 0.1 mrad
+        "goals": {"T": [int], "row": [int], "col": [int], "source": [str]}  # each goal, with the step it was chosen
+      },
+      "setup": {                   # what re-simulates the episode (senseexpo_gym.evaluation.replay)
+        "env_id": str, "env_kwargs": {...}, "policy": {"name": str, "base_policy": str | null, "overrides": {...}},
+        "factory": str | null      # qualified name of a factory-built policy (not re-simulated)
+      },
       "summary": {...}             # see EpisodeSummary
     }
 
+Version 3 adds ``trajectory`` and ``setup``; version 2 files still load (both None), so old results keep
+their tables, and resume recomputes them only when their fingerprint no longer matches.
+
 Version 2 (schema 1 had ``predicted_coverage``, now ``map_coverage``) adds map accuracy, correct
-map coverage and the time to each map-coverage threshold; files of another version are refused
-with a clear error (:meth:`EpisodeRecord.from_json`, :meth:`EvaluationResult.load`) and rerun by
+map coverage and the time to each map-coverage threshold; files of a version not in
+``READABLE_SCHEMA_VERSIONS`` are refused with a clear error (:meth:`EpisodeRecord.from_json`, :meth:`EvaluationResult.load`) and rerun by
 :func:`~senseexpo_gym.evaluation.runner.evaluate`.
 
 ``predictors`` (see :mod:`senseexpo_gym.evaluation.predictor_identity`) came after version 2 without a version
@@ -54,7 +65,11 @@ from senseexpo_gym.atomic import atomic_write, atomic_write_bytes
 from senseexpo_gym.errors import ConfigError
 from senseexpo_gym.metrics import METRIC_NAMES
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
+#: Episode files of these versions load (version 2 has no trajectory and no setup).
+READABLE_SCHEMA_VERSIONS = (2, 3)
+#: Decimals the trajectory's poses keep (0.1 mm, 0.1 mrad): compact files, and a re-simulation compares equal.
+POSE_DECIMALS = 4
 TERMINATIONS = ("exploration_complete", "coverage_target", "policy_done", "max_steps", "error")
 COVERAGE_THRESHOLDS = (0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99)
 #: Per-step trace columns: T, every measure of :mod:`senseexpo_gym.metrics`, distance and wall-clock.
@@ -128,6 +143,47 @@ class EpisodeSummary:
 
 
 @dataclass
+class Trajectory:
+    """The robot's pose at every trace step (world metres, radians) and each goal with the step T it was chosen at.
+
+    ``goals`` holds ``(T, row, col, source)``: the goal cell and its ``FrontierGoal.source``.
+    """
+
+    x_m: list[float] = field(default_factory=list)
+    y_m: list[float] = field(default_factory=list)
+    heading_rad: list[float] = field(default_factory=list)
+    goals: list[tuple[int, int, int, str]] = field(default_factory=list)
+
+    def add_pose(self, x_m: float, y_m: float, heading_rad: float) -> None:
+        self.x_m.append(round(float(x_m), POSE_DECIMALS))
+        self.y_m.append(round(float(y_m), POSE_DECIMALS))
+        self.heading_rad.append(round(float(heading_rad), POSE_DECIMALS))
+
+    def add_goal(self, step: int, row: int, col: int, source: str) -> None:
+        self.goals.append((int(step), int(row), int(col), str(source)))
+
+    def goal_at(self, step: int) -> tuple[int, int, int, str] | None:
+        """The goal held at step ``step`` (the last one chosen at or before it), None before the first."""
+        held = None
+        for goal in self.goals:
+            if goal[0] > step:
+                break
+            held = goal
+        return held
+
+    def to_json(self) -> dict[str, Any]:
+        columns = list(zip(*self.goals)) if self.goals else [[], [], [], []]
+        return {"x_m": self.x_m, "y_m": self.y_m, "heading_rad": self.heading_rad,
+                "goals": {name: list(values) for name, values in zip(("T", "row", "col", "source"), columns)}}
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> "Trajectory":
+        goals = data["goals"]
+        return cls([float(v) for v in data["x_m"]], [float(v) for v in data["y_m"]], [float(v) for v in data["heading_rad"]],
+                   [(int(t), int(r), int(c), str(s)) for t, r, c, s in zip(goals["T"], goals["row"], goals["col"], goals["source"])])
+
+
+@dataclass
 class EpisodeRecord:
     """One finished episode: key, why it ended, the per-step trace and the summary."""
 
@@ -140,6 +196,8 @@ class EpisodeRecord:
     summary: EpisodeSummary | None = None
     provenance: dict[str, str] | None = None
     predictors: dict[str, str] | None = None
+    trajectory: Trajectory | None = None
+    setup: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.termination not in TERMINATIONS:
@@ -158,14 +216,17 @@ class EpisodeRecord:
             "error": self.error,
             "max_steps": self.max_steps,
             "trace": self.trace,
+            "trajectory": self.trajectory.to_json() if self.trajectory is not None else None,
+            "setup": self.setup,
             "summary": asdict(self.summary),
         }
 
     @classmethod
     def from_json(cls, data: dict[str, Any], where: str = "episode file") -> "EpisodeRecord":
-        if data.get("schema_version") != SCHEMA_VERSION:
-            raise ConfigError(f"{where}: schema_version {data.get('schema_version')!r}, this library reads {SCHEMA_VERSION} "
-                              "(see the senseexpo_gym.evaluation.results docstring); rerun the evaluation to regenerate it")
+        if data.get("schema_version") not in READABLE_SCHEMA_VERSIONS:
+            raise ConfigError(f"{where}: schema_version {data.get('schema_version')!r}, this library reads "
+                              f"{' and '.join(map(str, READABLE_SCHEMA_VERSIONS))} (see the senseexpo_gym.evaluation.results "
+                              "docstring); rerun the evaluation to regenerate it")
         try:
             return cls(
                 key=EpisodeKey(**data["key"]),
@@ -177,8 +238,10 @@ class EpisodeRecord:
                 summary=EpisodeSummary(**data["summary"]),
                 provenance=data.get("provenance"),
                 predictors=_predictor_fields(data.get("predictors")),
+                trajectory=Trajectory.from_json(data["trajectory"]) if data.get("trajectory") is not None else None,
+                setup=data.get("setup"),
             )
-        except (KeyError, TypeError) as exc:
+        except (KeyError, TypeError, ValueError) as exc:
             raise ConfigError(f"{where}: malformed episode record ({exc})") from exc
 
 
@@ -298,7 +361,7 @@ class EvaluationResult:
                     data = json.load(f)
             except (OSError, json.JSONDecodeError):
                 continue
-            if isinstance(data, dict) and data.get("schema_version") != SCHEMA_VERSION:
+            if isinstance(data, dict) and data.get("schema_version") not in READABLE_SCHEMA_VERSIONS:
                 EpisodeRecord.from_json(data, str(path))  # raises the schema error
             records.append(load_episode(path))
         records = [r for r in records if r is not None]

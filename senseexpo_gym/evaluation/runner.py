@@ -38,7 +38,8 @@ from senseexpo_gym.evaluation.executor import EpisodeExecutor, check_backend, ma
 from senseexpo_gym.evaluation.fingerprint import changed_parts, episode_fingerprint, policy_identity, provenance
 from senseexpo_gym.evaluation.predictor_identity import benchmark_policy_name, predictor_columns
 from senseexpo_gym.evaluation.results import (
-    EPISODES_FOLDER, TRACE_COLUMNS, EpisodeKey, EpisodeRecord, EvaluationResult, ResumeReport, episode_path, load_episode, save_episode,
+    EPISODES_FOLDER, TRACE_COLUMNS, EpisodeKey, EpisodeRecord, EvaluationResult, ResumeReport, Trajectory, episode_path, load_episode,
+    save_episode,
 )
 from senseexpo_gym.policies import POLICY_NAMES, ExplorationPolicy, make_policy
 from senseexpo_gym.predictors.registry import make_predictor
@@ -271,9 +272,7 @@ def _jobs(policies: list[PolicySpec], maps: list[MapSpec], starts: Sequence[int 
         else:
             map_starts = list(starts)
         for policy in policies:
-            factory = getattr(policy.factory, "__qualname__", None) if policy.factory is not None else None
-            identity = policy_identity(policy.registered_name, policy.overrides, factory)
-            parts = provenance(env_config, identity, [env_config.predictor, policy.overrides.get("predictor")])
+            parts = job_provenance(config.env_id, env_kwargs, policy, env_config)
             predictors = predictor_columns(env_config.predictor, policy.overrides.get("predictor"))
             name = episode_policy_name(policy, env_config.predictor)
             for start in map_starts:
@@ -282,6 +281,14 @@ def _jobs(policies: list[PolicySpec], maps: list[MapSpec], starts: Sequence[int 
                     jobs.append(EpisodeJob(key, config.env_id, env_kwargs, policy, config.max_steps,
                                            episode_fingerprint(parts, start, seed), config.out_dir, parts, predictors))
     return jobs
+
+
+def job_provenance(env_id: str, env_kwargs: dict[str, Any], policy: PolicySpec, env_config: "ExplorationConfig | None" = None) -> dict[str, str]:
+    """The provenance part hashes (:mod:`senseexpo_gym.evaluation.fingerprint`) of ``policy`` in ``gym.make(env_id, **env_kwargs)``."""
+    env_config = env_config or env_config_for(env_id, env_kwargs)
+    factory = getattr(policy.factory, "__qualname__", None) if policy.factory is not None else None
+    identity = policy_identity(policy.registered_name, policy.overrides, factory)
+    return provenance(env_config, identity, [env_config.predictor, policy.overrides.get("predictor")])
 
 
 def episode_policy_name(policy: PolicySpec, env_predictor: Any) -> str:
@@ -345,7 +352,24 @@ def _env_for(job: EpisodeJob) -> gym.Env:
 
 def run_episode(job: EpisodeJob) -> EpisodeRecord:
     """Run one episode and return (and, with an out_dir, store) its record; exceptions become ``termination="error"``."""
+    record = play_episode(job)
+    if job.out_dir:
+        save_episode(Path(job.out_dir), record)
+    return record
+
+
+#: ``on_step(env, policy, info)``: called after the reset and after every step of :func:`play_episode`.
+StepHook = Callable[[gym.Env, ExplorationPolicy, dict[str, Any]], None]
+
+
+def play_episode(job: EpisodeJob, on_step: StepHook | None = None) -> EpisodeRecord:
+    """The episode of ``job`` (not stored): trace, trajectory (pose per step, each goal with its step) and setup.
+
+    ``on_step`` sees the env, the policy and the info of every step (the replay renders its frames there);
+    its wall time counts in the step's ``step_wall_s``, so only traces, not timings, compare between runs.
+    """
     trace: dict[str, list] = {c: [] for c in TRACE_COLUMNS}
+    trajectory = Trajectory()
     termination, error = "error", None
     try:
         t0 = time.perf_counter()
@@ -354,12 +378,18 @@ def run_episode(job: EpisodeJob) -> EpisodeRecord:
         observation, info = env.reset(seed=job.key.seed, options=options)
         policy = make_episode_policy(job.policy, env)
         policy.reset(job.key.seed)
-        _record(trace, info, time.perf_counter() - t0)
+        _record(trace, trajectory, info, time.perf_counter() - t0, on_step, env, policy)
+        held = None
         while True:
             t0 = time.perf_counter()
+            step = int(info["step"])
             action = policy.act(observation, info)  # a done policy holds; the env then reports exploration complete
+            goal = policy.goal
+            if goal is not None and (goal.cell_rc, goal.source) != held:
+                trajectory.add_goal(step, *goal.cell_rc, goal.source)
+            held = None if goal is None else (goal.cell_rc, goal.source)
             observation, _, terminated, truncated, info = env.step(action)
-            _record(trace, info, time.perf_counter() - t0)
+            _record(trace, trajectory, info, time.perf_counter() - t0, on_step, env, policy)
             if terminated:
                 termination = "exploration_complete" if info.get("exploration_complete") else "coverage_target"
                 break
@@ -368,11 +398,19 @@ def run_episode(job: EpisodeJob) -> EpisodeRecord:
                 break
     except Exception as exc:  # noqa: BLE001 - any failure ends this episode only, and is recorded
         termination, error = "error", f"{type(exc).__name__}: {exc}"
-    record = EpisodeRecord(job.key, job.fingerprint, termination, job.max_steps, trace, error, provenance=dict(job.provenance),
-                           predictors=job.predictors)
-    if job.out_dir:
-        save_episode(Path(job.out_dir), record)
-    return record
+    return EpisodeRecord(job.key, job.fingerprint, termination, job.max_steps, trace, error, provenance=dict(job.provenance),
+                         predictors=job.predictors, trajectory=trajectory, setup=job_setup(job))
+
+
+def job_setup(job: EpisodeJob) -> dict[str, Any]:
+    """The record's ``setup``: what :mod:`senseexpo_gym.evaluation.replay` rebuilds the episode from (JSON values)."""
+    spec = job.policy
+    factory = getattr(spec.factory, "__qualname__", None) or (type(spec.factory).__name__ if spec.factory is not None else None)
+    return json.loads(json.dumps({
+        "env_id": job.env_id, "env_kwargs": job.env_kwargs,
+        "policy": {"name": spec.name, "base_policy": spec.base_policy, "overrides": spec.overrides},
+        "factory": factory,
+    }, default=str))
 
 
 def make_episode_policy(spec: PolicySpec, env: gym.Env) -> ExplorationPolicy:
@@ -398,10 +436,15 @@ def _build_policy(spec: PolicySpec, env: gym.Env) -> ExplorationPolicy:
     return make_policy(spec.registered_name, predictor=predictor, **overrides)
 
 
-def _record(trace: dict[str, list], info: dict[str, Any], wall_s: float) -> None:
-    """Append one step's :data:`TRACE_COLUMNS` (the info dict's metrics and distance, and the step's wall-clock)."""
+def _record(trace: dict[str, list], trajectory: Trajectory, info: dict[str, Any], wall_s: float, on_step: StepHook | None,
+            env: gym.Env, policy: ExplorationPolicy) -> None:
+    """Append one step's :data:`TRACE_COLUMNS` (the info dict's metrics and distance, the step's wall-clock) and pose."""
+    if on_step is not None:
+        on_step(env, policy, info)
     trace["T"].append(int(info["step"]))
     for name in TRACE_COLUMNS:
         if name not in ("T", "step_wall_s"):
             trace[name].append(float(info[name]))
     trace["step_wall_s"].append(float(wall_s))
+    pose = info["planner_view"].pose
+    trajectory.add_pose(pose.x_m, pose.y_m, pose.heading_rad)
