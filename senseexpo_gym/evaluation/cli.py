@@ -9,6 +9,9 @@ Examples::
     senseexpo-bench --maps kth --backend ray --address 10.0.0.5:6379            # on a running Ray cluster
     senseexpo-bench --maps kth --policies nearest_frontier senseexpo_frontier rl:runs/rl/model.zip   # a trained selector
 
+Every run writes ``OUT/report.html`` (:mod:`senseexpo_gym.evaluation.report`: tables, curves, replays, provenance;
+the folder opens offline) and prints where it is; ``--replays N`` renders N episodes per policy into it.
+
 Re-running with the same ``--out`` resumes: an episode whose fingerprint still matches (code,
 env and policy configs, checkpoint contents, start, seed) is loaded, not recomputed; the rest is
 recomputed and the CLI says how many and which part changed, whichever ``--backend`` ran them.
@@ -22,7 +25,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import shlex
 import sys
+import time
 from pathlib import Path
 from typing import Sequence
 
@@ -33,6 +38,7 @@ from senseexpo_gym.evaluation.fingerprint import describe_code
 from senseexpo_gym.evaluation.learned import is_rl_policy, policy_spec
 from senseexpo_gym.evaluation.plots import plot_all
 from senseexpo_gym.evaluation.replay import REPLAY_FORMATS, check_replay_formats, render_replays
+from senseexpo_gym.evaluation.report import write_report
 from senseexpo_gym.evaluation.runner import (
     EvaluationConfig, MapSpec, PolicySpec, env_config_for, episode_policy_name, evaluate, parse_map_spec, procedural_maps,
 )
@@ -230,12 +236,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``senseexpo-bench``; returns the process exit status (2 = bad input, one line on stderr)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    args.argv = argv
     return run_main(PROG, lambda: run_benchmark(args), output=args.out)
 
 
 def run_benchmark(args: argparse.Namespace) -> int:
-    """Check every input and the output folder, run the episodes, write the tables and figures; the exit status."""
+    """Check every input and the output folder, run the episodes, write the tables, figures, replays and report.html;
+    the exit status."""
+    started = time.perf_counter()
     check_executor_flags(args.backend, args.address)
     check_env_id(args.env_id)
     if args.replays < 0:
@@ -279,15 +289,18 @@ def run_benchmark(args: argparse.Namespace) -> int:
     print(f"{len(result.episodes)} episodes ({len(errors)} failed, at most {max_steps} steps each) -> {summaries}, {traces}, {table}")
     for figure in figures:
         print(f"figure: {figure}")
-    if args.replays:
-        for episode_id, paths in render_replays(result.episodes, out / "replays", args.replays, args.replay_formats,
-                                                progress=not args.no_progress).items():
-            print(f"replay: {', '.join(map(str, paths))}")
+    replays = render_replays(result.episodes, out / "replays", args.replays, args.replay_formats,
+                             progress=not args.no_progress) if args.replays else {}
+    for paths in replays.values():
+        print(f"replay: {', '.join(map(str, paths))}")
+    command = " ".join(["senseexpo-bench", *map(shlex.quote, args.argv)]) if getattr(args, "argv", None) is not None else None
+    report = write_report(out, result, reference, figures, replays, command, time.perf_counter() - started)
     for e in errors:
         print(f"{PROG}: episode {e.key.episode_id} failed: {e.error}", file=sys.stderr)
     if errors:
         print(f"{PROG}: {len(errors)} of {len(result.episodes)} episodes failed (left out of every table; "
               "rerun with --retry-errors to retry them)", file=sys.stderr)
+    print(f"report: {report.resolve()}")
     return 1 if errors else 0
 
 
