@@ -53,6 +53,9 @@ class PlannerView:
             variance, cached by the env's service), computed only when called; None = the env offers none.
             Not part of equality (a callable, not belief state), and dropped when the view is pickled (a
             vector env sends infos between processes: it would carry the predictor along every step).
+        request_prediction: zero-argument callable a reader of the predicted layer calls first when the env has not
+            been predicting (lazy prediction, ``ExplorationConfig.predict_every_steps``); it returns the view with the
+            prediction made (None: the view was current). None when the env keeps the prediction up already.
         frame: the :class:`GridFrame` of the maps (from their shape, ``resolution_m`` and ``origin_m``).
     """
 
@@ -71,6 +74,7 @@ class PlannerView:
     min_frontier_region_cells: int = MIN_FRONTIER_REGION_CELLS
     goal_encoder: GoalEncoder | None = None
     global_prediction: Callable[[], Any] | None = None
+    request_prediction: Callable[[], "PlannerView | None"] | None = None
     frame: GridFrame = field(init=False, repr=False)
 
     _ARRAY_FIELDS = ("observed", "predicted", "cost_weights")
@@ -91,8 +95,8 @@ class PlannerView:
     __hash__ = None  # type: ignore[assignment]  # holds arrays: not hashable
 
     def __getstate__(self) -> dict[str, Any]:
-        """Pickle state without ``global_prediction`` (see the attribute)."""
-        return {**self.__dict__, "global_prediction": None}
+        """Pickle state without ``global_prediction`` and ``request_prediction`` (see the attributes)."""
+        return {**self.__dict__, "global_prediction": None, "request_prediction": None}
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "frame", GridFrame(self.observed.shape, self.resolution_m, self.origin_m))

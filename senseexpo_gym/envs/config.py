@@ -73,7 +73,16 @@ class ExplorationConfig:
             ``docs/results/real_floors/tuning_sensitivity.md``, section predictors; ``"senseexpo-s"``, ``"unet-s"``, ``"smoothing"``,
             ``"none"``, ...), a checkpoint
             path, or a :class:`~senseexpo_gym.predictors.base.Predictor` instance.
-        predict_every_steps: run the predictor every this many steps (1 = every step).
+        predict_every_steps: run the predictor every this many steps (1 = every step), once a reader wants the
+            predicted layer: the observation type (``belief_windows``), the policy (one whose ``reads_prediction``
+            asks through ``PlannerView.request_prediction``), or the metrics (``predict_for_metrics``). With no
+            reader the env makes no predictor call; a reader's first request predicts at once (a policy that
+            reads from its first step sees exactly what an env predicting from the reset would give).
+        predict_for_metrics: the map metrics (map coverage, map accuracy, correct map coverage, prediction
+            accuracy, occupied IoU) read the prediction too, so every policy's are measured beside the env's
+            predictor and tables compare across policies (default, as every ``docs/results`` table). False: only
+            the observation and the policy ask; a policy that reads no prediction then costs no predictor call and
+            its map metrics are those of its observed map alone (map coverage = observed coverage).
         global_prediction_refresh_steps: the shared whole-map prediction of the env's predictor
             (``PlannerView.global_prediction``, computed only when a policy asks) is recomputed
             when at least this many steps old.
@@ -117,6 +126,7 @@ class ExplorationConfig:
     overview_cells: int = 128
     predictor: Any = "senseexpo-s-bce"
     predict_every_steps: int = 5
+    predict_for_metrics: bool = True
     global_prediction_refresh_steps: int = 10
     observation: dict = field(default_factory=lambda: {"type": "belief_windows"})
 
@@ -171,6 +181,8 @@ class ExplorationConfig:
             raise bad("overview_cells", "must be an integer within [16, 1024]")
         if not (isinstance(self.predict_every_steps, int) and self.predict_every_steps >= 1):
             raise bad("predict_every_steps", "must be an integer >= 1")
+        if not isinstance(self.predict_for_metrics, bool):
+            raise bad("predict_for_metrics", "must be True or False")
         from senseexpo_gym.envs.action import make_action_type
         from senseexpo_gym.envs.observation import make_observation_type
 

@@ -93,7 +93,9 @@ class ExplorationEnv(gym.Env):
         """Start an episode: pick the map and start pose, take the first scan and prediction.
 
         ``options`` may hold ``start_pose`` (x_m, y_m, heading_rad) or ``start_index`` (which
-        published start pose to use).
+        published start pose to use), and ``prediction_reader`` (True: the caller's policy reads the
+        predicted layer, so predict from the reset even when neither the observation nor the metrics
+        would; the evaluation loop passes its policy's ``reads_prediction``).
         """
         super().reset(seed=seed)
         if self._global_prediction is not None:
@@ -127,8 +129,12 @@ class ExplorationEnv(gym.Env):
         self._collisions = 0
         self._goal_xy_m: tuple[float, float] | None = None
         self._last_nav = None
+        self._predictor_calls = 0
+        self._prediction_wanted = bool(getattr(self.observation_type, "with_prediction", True) or self.config.predict_for_metrics
+                                       or options.get("prediction_reader", False))
         new_coverage_cells = self._sense()
-        self._predict()
+        if self._prediction_wanted:
+            self._predict()
         return self._observation(), self._info(new_coverage_cells, exploration_complete=False)
 
     def step(self, action: np.ndarray):
@@ -149,7 +155,7 @@ class ExplorationEnv(gym.Env):
             self._last_given_up_cell = nav.goal_cell
 
         new_coverage_cells = self._sense()
-        if self._step_count % self.config.predict_every_steps == 0:
+        if self._prediction_wanted and self._step_count % self.config.predict_every_steps == 0:
             self._predict()
 
         reward = new_coverage_cells * self.grid.resolution_m**2 * self.config.reward_per_m2 - self.config.step_cost
@@ -166,8 +172,25 @@ class ExplorationEnv(gym.Env):
         _, update = self._lidar.scan_into(self._belief, self._body.pose, self.np_random)
         return update.newly_observed_coverage_cells
 
+    @property
+    def predictor_calls(self) -> int:
+        """How many times the env ran its predictor this episode (lazy prediction: see ``predict_every_steps``)."""
+        return self._predictor_calls
+
+    def request_prediction(self) -> PlannerView | None:
+        """A reader wants the predicted layer: when nothing wanted it yet, predict now and from now on at the cadence,
+        and return the new :class:`PlannerView` (None: the prediction was already kept up, the caller's view is current)."""
+        if self.grid is None:
+            raise SenseExpoError("call reset() before request_prediction()")
+        if self._prediction_wanted:
+            return None
+        self._prediction_wanted = True
+        self._predict()
+        return self.planner_view()
+
     def _predict(self) -> None:
         """Run the predictor on the window around the robot and fuse it into the global predicted map."""
+        self._predictor_calls += 1
         centre = self._robot_cell()
         if getattr(self.predictor, "whole_map", False):  # the benchmark-only whole-map oracle: the truth everywhere
             h, w = self.grid.shape
@@ -245,6 +268,7 @@ class ExplorationEnv(gym.Env):
             # partial, not a lambda: the step is fixed when the view is built
             global_prediction=None if self._global_prediction is None else functools.partial(
                 self._global_prediction.get, self._belief.observed, self._step_count),
+            request_prediction=None if self._prediction_wanted else self.request_prediction,
         )
 
     def _info(self, new_coverage_cells: int, exploration_complete: bool, goal_given_up: bool = False) -> dict[str, Any]:

@@ -262,16 +262,17 @@ def evaluate(
 def _jobs(policies: list[PolicySpec], maps: list[MapSpec], starts: Sequence[int | None] | str, seeds: list[int], config: EvaluationConfig) -> list[EpisodeJob]:
     jobs = []
     for map_spec in maps:
-        env_kwargs = {**config.env_overrides, **map_spec.env_overrides, "max_steps": config.max_steps}
-        env_config = env_config_for(config.env_id, env_kwargs)
+        map_kwargs = {**config.env_overrides, **map_spec.env_overrides, "max_steps": config.max_steps}
         if isinstance(starts, str):
             if starts != "published":
                 raise ConfigError(f"starts must be 'published' or a list of start indices / None, got {starts!r}")
-            count = published_start_count(config.env_id, env_kwargs)
+            count = published_start_count(config.env_id, map_kwargs)
             map_starts: list[int | None] = list(range(count)) if count else [None]
         else:
             map_starts = list(starts)
         for policy in policies:
+            env_kwargs = cheapest_observation(policy, map_kwargs)
+            env_config = env_config_for(config.env_id, env_kwargs)
             parts = job_provenance(config.env_id, env_kwargs, policy, env_config)
             predictors = predictor_columns(env_config.predictor, policy.overrides.get("predictor"))
             name = episode_policy_name(policy, env_config.predictor)
@@ -281,6 +282,15 @@ def _jobs(policies: list[PolicySpec], maps: list[MapSpec], starts: Sequence[int 
                     jobs.append(EpisodeJob(key, config.env_id, env_kwargs, policy, config.max_steps,
                                            episode_fingerprint(parts, start, seed), config.out_dir, parts, predictors))
     return jobs
+
+
+def cheapest_observation(policy: PolicySpec, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``env_kwargs`` with ``observation={"type": "observed_windows"}`` for a registered planner when no observation type is
+    set: planners read the ``PlannerView``, not the observation, so the env need not encode the predicted window for them
+    (nor predict for it: lazy prediction). A factory-built policy (e.g. a trained RL agent) keeps the env's default."""
+    if policy.factory is not None or "observation" in env_kwargs:
+        return env_kwargs
+    return {**env_kwargs, "observation": {"type": "observed_windows"}}
 
 
 def job_provenance(env_id: str, env_kwargs: dict[str, Any], policy: PolicySpec, env_config: "ExplorationConfig | None" = None) -> dict[str, str]:
@@ -374,9 +384,14 @@ def play_episode(job: EpisodeJob, on_step: StepHook | None = None) -> EpisodeRec
     try:
         t0 = time.perf_counter()
         env = _env_for(job)
-        options = {"start_index": job.key.start} if job.key.start is not None else None
+        policy = _build_policy(job.policy, env)
+        # A policy that reads the prediction has it from the reset on, exactly as an env that always predicts would
+        # give it, also when the env predicts lazily (observed_windows, predict_for_metrics=False).
+        options: dict[str, Any] = {"prediction_reader": bool(getattr(policy, "reads_prediction", True))}
+        if job.key.start is not None:
+            options["start_index"] = job.key.start
         observation, info = env.reset(seed=job.key.seed, options=options)
-        policy = make_episode_policy(job.policy, env)
+        _hand_ground_truth(policy, env)
         policy.reset(job.key.seed)
         _record(trace, trajectory, info, time.perf_counter() - t0, on_step, env, policy)
         held = None
@@ -416,9 +431,14 @@ def job_setup(job: EpisodeJob) -> dict[str, Any]:
 def make_episode_policy(spec: PolicySpec, env: gym.Env) -> ExplorationPolicy:
     """The policy of ``spec`` for an episode in ``env``: the env's predictor unless the spec names its own, MapEx tiles of the env's window."""
     policy = _build_policy(spec, env)
-    if getattr(policy, "needs_ground_truth", False):  # the benchmark-only known-map ceiling (policies/known_map_tour.py)
-        policy.set_ground_truth(env.unwrapped.grid, env.unwrapped.config.lidar)
+    _hand_ground_truth(policy, env)
     return policy
+
+
+def _hand_ground_truth(policy: ExplorationPolicy, env: gym.Env) -> None:
+    """The benchmark-only known-map ceiling (policies/known_map_tour.py) gets the map of the episode just reset."""
+    if getattr(policy, "needs_ground_truth", False):
+        policy.set_ground_truth(env.unwrapped.grid, env.unwrapped.config.lidar)
 
 
 def _build_policy(spec: PolicySpec, env: gym.Env) -> ExplorationPolicy:

@@ -110,6 +110,10 @@ class ExplorationPolicy(abc.ABC):
 
     #: Short name used in results and on the command line.
     name: str = "policy"
+    #: Whether the policy reads the env's predicted layer (``PlannerView.predicted``, ``was_predicted``,
+    #: ``prediction_count``): a lazy env (``ExplorationConfig.predict_for_metrics=False``, ``observed_windows``)
+    #: then starts predicting at the policy's first step; False lets it never predict.
+    reads_prediction: bool = True
 
     def __init__(self, config: PolicyConfig) -> None:
         self.config = config
@@ -137,6 +141,8 @@ class ExplorationPolicy(abc.ABC):
     def act(self, observation: Any, info: Mapping[str, Any]) -> np.ndarray:
         """The env action for this step: the committed goal, a new one when needed, or hold when done."""
         view = planner_view_of(info)
+        if self.reads_prediction and view.request_prediction is not None:  # a lazy env predicts from its first reader
+            view = view.request_prediction() or view
         if self._goal is not None:
             self._review_goal(view, info)
         if self._goal is not None:

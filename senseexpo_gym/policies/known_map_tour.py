@@ -93,6 +93,7 @@ class KnownMapTourPolicy(ExplorationPolicy):
     """Drives a set-cover lidar tour planned on the ground truth (see the module docstring). Benchmarks only."""
 
     name = "known_map_tour"
+    reads_prediction = False  # it reads the ground truth
     #: The evaluation loop hands policies that set this the episode's ground truth (:meth:`set_ground_truth`).
     needs_ground_truth = True
 

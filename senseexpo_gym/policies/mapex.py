@@ -273,6 +273,7 @@ class MapExPolicy(ExplorationPolicy):
     """Goes to the frontier whose view of unknown space carries the most ensemble variance per metre."""
 
     name = "mapex"
+    reads_prediction = False  # its own whole-map prediction (or the env's shared one), not the env's local predicted layer
 
     def __init__(self, predictors: Predictor | Sequence[Predictor] | None, config: MapExConfig | None = None) -> None:
         config = config or MapExConfig()

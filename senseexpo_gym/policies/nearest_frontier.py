@@ -20,6 +20,7 @@ class NearestFrontierPolicy(ExplorationPolicy):
     """Goes to the frontier region whose (snapped) centre has the lowest path cost from the robot."""
 
     name = "nearest_frontier"
+    reads_prediction = False
 
     def __init__(self, config: NearestFrontierConfig | None = None) -> None:
         super().__init__(config or NearestFrontierConfig())

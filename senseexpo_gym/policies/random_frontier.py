@@ -21,6 +21,7 @@ class RandomFrontierPolicy(ExplorationPolicy):
     """Goes to the (snapped) centre of a frontier region drawn uniformly with the policy's seeded generator."""
 
     name = "random_frontier"
+    reads_prediction = False
 
     def __init__(self, config: RandomFrontierConfig | None = None) -> None:
         super().__init__(config or RandomFrontierConfig())
