@@ -21,13 +21,13 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Iterator
 
 import pytest
 
+from senseexpo_gym.envs.config import ExplorationConfig
 from senseexpo_gym.evaluation import cli
 from senseexpo_gym.evaluation.results import EvaluationResult
-from senseexpo_gym.policies import POLICY_NAMES
 from senseexpo_gym.policies.random_frontier import RandomFrontierPolicy
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -74,19 +74,20 @@ def readme_main_job() -> list[str]:
     return shlex.split(lines[0], comments=True)
 
 
-def readme_quick_promises() -> dict[str, int | bool]:
-    """What the README's paragraph on ``--quick`` says the job runs: houses, offices, episodes, every registered policy."""
+def readme_quick_promises() -> dict[str, Any]:
+    """What the README's paragraph on ``--quick`` says the job runs: offices, houses, episodes, the policies, replays."""
     text = " ".join(README.read_text().split())
-    paragraph = text[text.index("`senseexpo-bench --quick` ("):][:600]
-    houses, offices = map(int, re.search(r"(\d+) procedural houses \+ (\d+) offices", paragraph).groups())
+    paragraph = text[text.index("`senseexpo-bench --quick` ("):][:900]
+    offices, houses = map(int, re.search(r"(\d+) procedural office \+ (\d+) procedural houses", paragraph).groups())
     episodes = int(re.search(r"(\d+) episodes", paragraph).group(1))
-    return {"houses": houses, "offices": offices, "episodes": episodes, "every_policy": "every registered policy" in paragraph}
+    policies = re.search(r"policies ([a-z_, ]+) and one replay each", paragraph).group(1).replace(" and", ",").split(", ")
+    return {"houses": houses, "offices": offices, "episodes": episodes, "policies": [p.strip() for p in policies]}
 
 
 def test_the_readme_main_job_runs_as_written_and_writes_every_promised_output(tmp_path):
     argv = readme_main_job()
     promised = readme_quick_promises()
-    assert promised["every_policy"], "the README no longer says --quick runs every registered policy: update this test"
+    assert promised["policies"] == list(cli.QUICK_POLICIES), promised
     out = tmp_path / argv[argv.index("--out") + 1]
     started = time.perf_counter()
     done = subprocess.run([str(venv_executable(argv[0])), *argv[1:]], cwd=tmp_path, env=this_package_env(),
@@ -100,26 +101,33 @@ def test_the_readme_main_job_runs_as_written_and_writes_every_promised_output(tm
     assert sorted(dataset for dataset, _ in maps) == ["procedural-house"] * promised["houses"] + ["procedural-office"] * promised["offices"]
     keys = [(row["policy"], row["map"], row["seed"]) for row in rows]
     assert len(keys) == len(set(keys)) == promised["episodes"]  # one row per (policy, map, seed): published starts are one per map
-    assert set(keys) == {(policy, name, "0") for policy in POLICY_NAMES for _, name in maps}
+    assert set(keys) == {(policy, name, "0") for policy in cli.QUICK_POLICIES for _, name in maps}
     for row in rows:
         assert row["termination"] in ("exploration_complete", "coverage_target", "max_steps") and row["error"] == "", row
         assert 0 < int(row["steps"]) <= cli.QUICK_MAX_STEPS, row
-        assert row["env_predictor"] == cli.QUICK_PREDICTOR, row
+        assert row["env_predictor"] == ExplorationConfig().predictor, row  # the env's shipped SenseExpoNet-S
         for column in FRACTION_COLUMNS:
             assert 0.0 <= float(row[column]) <= 1.0, (column, row)
         assert float(row["final_coverage"]) <= float(row["final_map_coverage"]) + 1e-12, row  # map coverage never below coverage
     assert any(row["termination"] != "max_steps" for row in rows), "no episode of the quick job reached the env's end"
 
     table = (out / "time_to_coverage.md").read_text()
-    for policy in POLICY_NAMES:
+    for policy in cli.QUICK_POLICIES:
         assert f"| {policy} |" in table, policy
     manifest = json.loads((out / "run.json").read_text())
     assert (manifest["config"]["max_steps"], manifest["config"]["workers"]) == (cli.QUICK_MAX_STEPS, cli.QUICK_WORKERS)
-    assert len(manifest["episodes"]) == promised["episodes"] and sorted(manifest["policies"]) == sorted(POLICY_NAMES)
+    assert len(manifest["episodes"]) == promised["episodes"] and sorted(manifest["policies"]) == sorted(cli.QUICK_POLICIES)
     figures = [tmp_path / line.removeprefix("figure: ") for line in done.stdout.splitlines() if line.startswith("figure: ")]
     assert sorted(path.name for path in figures) == ["curves_procedural-house.png", "curves_procedural-office.png"]
     for path in figures:
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", path
+    # one replay per policy (its first episode, rendered as it ran), and the report that shows it all, printed last
+    replays = sorted((out / "replays").glob("*.gif"))
+    assert sorted(p.name.split("__")[0] for p in replays) == sorted(cli.QUICK_POLICIES)
+    assert all(p.read_bytes()[:6] in (b"GIF87a", b"GIF89a") for p in replays)
+    report = Path(done.stdout.strip().splitlines()[-1].removeprefix("report: "))
+    assert report == (out / "report.html").resolve() and report.is_file()
+    assert all(f"replays/{p.name}" in report.read_text() for p in replays)
 
 
 # ---------------------------------------------------------------------- --retry-errors

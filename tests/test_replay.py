@@ -164,3 +164,26 @@ def test_bench_renders_replays_and_refuses_a_bad_count(tmp_path, capsys):
     assert "replay: " in capsys.readouterr().out
     assert bench_main([*args, "--replays", "-1"]) == 2
     assert "--replays -1" in capsys.readouterr().err
+
+
+def test_replays_render_while_the_episodes_run_and_resimulate_when_loaded(tmp_path):
+    """EvaluationConfig.replays: the first episode of each policy renders its replay in the worker; a resumed run loads the
+    episodes, keeps the replay files it finds and re-simulates the missing one."""
+    from senseexpo_gym.evaluation import procedural_maps
+    from senseexpo_gym.evaluation.replay import ReplaySettings
+
+    config = EvaluationConfig(env_overrides={"predictor": "smoothing"}, max_steps=30, out_dir=str(tmp_path), progress=False,
+                              replays=1, replay_settings=ReplaySettings(("gif",), max_frames=5))
+    result = evaluate(["nearest_frontier"], procedural_maps(2, "house"), starts=[None], seeds=[0], config=config)
+    first = result.episodes[0].key.episode_id
+    assert sorted(p.name for p in (tmp_path / "replays").iterdir()) == [f"{first}.gif"]  # the first episode only
+    again = evaluate(["nearest_frontier"], procedural_maps(2, "house"), starts=[None], seeds=[0], config=config)
+    assert again.resume.reused == 2 and again.episodes[0].media is None
+    gif = tmp_path / "replays" / f"{first}.gif"
+    stamp = gif.stat().st_mtime_ns
+    assert render_replays(again.episodes, tmp_path / "replays", 1, progress=False) == {first: [gif]}
+    assert gif.stat().st_mtime_ns == stamp  # found, not rendered again
+    gif.unlink()
+    assert render_replays(again.episodes, tmp_path / "replays", 1, progress=False) == {first: [gif]} and gif.is_file()
+    with pytest.raises(ConfigError, match="replays = -1"):
+        EvaluationConfig(replays=-1)

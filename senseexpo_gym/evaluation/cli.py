@@ -37,33 +37,38 @@ from senseexpo_gym.evaluation.executor import BACKENDS, RAY_INSTALL_HINT, check_
 from senseexpo_gym.evaluation.fingerprint import describe_code
 from senseexpo_gym.evaluation.learned import is_rl_policy, policy_spec
 from senseexpo_gym.evaluation.plots import plot_all
-from senseexpo_gym.evaluation.replay import REPLAY_FORMATS, check_replay_formats, render_replays
+from senseexpo_gym.evaluation.replay import REPLAY_FORMATS, ReplaySettings, check_replay_formats, render_replays
 from senseexpo_gym.evaluation.report import write_report
 from senseexpo_gym.evaluation.runner import (
-    EvaluationConfig, MapSpec, PolicySpec, env_config_for, episode_policy_name, evaluate, parse_map_spec, procedural_maps,
+    REPLAYS_FOLDER, EvaluationConfig, MapSpec, PolicySpec, env_config_for, episode_policy_name, evaluate, parse_map_spec,
+    procedural_maps,
 )
 from senseexpo_gym.policies import POLICY_NAMES
 
 PROG = "senseexpo-bench"
 
-#: ``--quick``: three procedural houses and two procedural office floors, every policy, one seed,
-#: 1000 steps, two worker processes, the non-learned "smoothing" predictor unless --predictor is
-#: given (21-34 s on the shared 2 cores with the 5 registered policies; with SenseExpoNet-S 71-88 s).
+#: ``--quick``: one procedural office floor and four procedural houses, one seed, 1000 steps, two worker processes,
+#: the env's default predictor (the shipped SenseExpoNet-S, BCE fine-tune) unless --predictor is given, the paper's
+#: comparison (QUICK_POLICIES) unless --policies is given, one replay per policy unless --replays is given, and
+#: report.html (the figures in README.md, measured by benchmarks/bench_quick.py).
 QUICK_MAX_STEPS = 1000
+#: The ``--quick`` policies: nearest frontier, the default SenseExpo planner and MapEx-style (the others: --policies).
+QUICK_POLICIES = ("nearest_frontier", "senseexpo_frontier", "mapex")
+QUICK_REPLAYS = 1
 #: The ``--max-steps`` default outside ``--quick`` when any map is a real map (a collection such as kth, mrpb or
 #: houseexpo, or a map file): the 3000-step cap of every results doc (``docs/results/``), so a run ends by the env's
 #: rule (``exploration_complete``) as theirs do. Procedural maps alone keep :data:`QUICK_MAX_STEPS`.
 REAL_MAP_MAX_STEPS = 3000
 QUICK_WORKERS = 2
-QUICK_PREDICTOR = "smoothing"
 #: MapEx predicts the global map with LaMa: outside --quick its planner gets the shipped LaMa-S
 #: ("--mapex-predictor env" gives it the env's predictor instead).
 DEFAULT_MAPEX_PREDICTOR = "lama-s"
 
 
 def quick_maps() -> list:
-    """The ``--quick`` maps: embedded procedural floor plans (no data needed)."""
-    return procedural_maps(3, "house") + procedural_maps(2, "office")
+    """The ``--quick`` maps: embedded procedural floor plans (no data needed), the office first: its long episodes start
+    while the houses' short ones fill the other worker, so no long episode runs alone at the end."""
+    return procedural_maps(1, "office") + procedural_maps(4, "house")
 
 
 def mapex_predictor_specs(values: Sequence[str] | None, quick: bool) -> list[str]:
@@ -224,11 +229,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--env-id", default="SenseExpo-v0", help="registered env id")
     parser.add_argument("--out", default="senseexpo-bench-results", help="output folder (episodes/, CSV and markdown tables, figures)")
     parser.add_argument("--reference", default=None, help="policy the time ratios are relative to (default nearest_frontier)")
-    parser.add_argument("--quick", action="store_true", help="3 procedural houses + 2 procedural offices with the smoothing predictor, about a minute (the default without --maps)")
+    parser.add_argument("--quick", action="store_true", help="1 procedural office + 4 procedural houses, the env's SenseExpoNet-S, "
+                        f"{', '.join(QUICK_POLICIES)} and one replay each, under a minute (the default without --maps)")
     parser.add_argument("--retry-errors", action="store_true", help="rerun the episodes a previous run recorded as failed (default: keep them as failures)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    parser.add_argument("--replays", type=int, default=0, metavar="N",
-                        help="render N episodes per policy as replays under OUT/replays (re-simulated from their records)")
+    parser.add_argument("--replays", type=int, default=None, metavar="N",
+                        help=f"render the first N episodes of each policy as replays under OUT/replays, as they run (episodes "
+                             f"loaded from an earlier run: re-simulated from their records); default 0, {QUICK_REPLAYS} with --quick")
     parser.add_argument("--replay-format", nargs="+", default=["gif"], choices=REPLAY_FORMATS, dest="replay_formats",
                         help="replay formats (mp4 needs the replay extra: pip install 'senseexpo_gym[replay]')")
     return parser
@@ -248,22 +255,25 @@ def run_benchmark(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     check_executor_flags(args.backend, args.address)
     check_env_id(args.env_id)
-    if args.replays < 0:
-        raise ConfigError(f"--replays {args.replays}: must be >= 0 episodes per policy")
-    if args.replays:
-        check_replay_formats(args.replay_formats)
     maps, quick = chosen_maps(args)
+    replays = args.replays if args.replays is not None else (QUICK_REPLAYS if quick else 0)
+    if replays < 0:
+        raise ConfigError(f"--replays {replays}: must be >= 0 episodes per policy")
+    if replays:
+        check_replay_formats(args.replay_formats)
+    if quick and args.policies is None and args.sweep is None:
+        args.policies = list(QUICK_POLICIES)
     policies, seeds = policies_and_seeds(args)
     names = [spec.name for spec in policies]
     if args.reference is not None and args.reference not in names:
         raise ConfigError(f"--reference {args.reference}: not one of the policies run ({', '.join(names)})")
     workers = args.workers if args.workers is not None else (QUICK_WORKERS if quick else 1)
-    predictor = args.predictor or (QUICK_PREDICTOR if quick else None)
-    env_overrides = {"predictor": predictor} if predictor else {}
+    env_overrides = {"predictor": args.predictor} if args.predictor else {}
     out = Path(args.out)
     max_steps = resolve_max_steps(args, maps, quick)
     config = EvaluationConfig(env_id=args.env_id, env_overrides=env_overrides, max_steps=max_steps, workers=workers,
-                              out_dir=str(out), progress=not args.no_progress, backend=args.backend, address=args.address)
+                              out_dir=str(out), progress=not args.no_progress, backend=args.backend, address=args.address,
+                              replays=replays, replay_settings=ReplaySettings(tuple(args.replay_formats)) if replays else None)
     env_predictor = _env_predictor_spec(args.env_id, env_overrides)
     if env_predictor is not None:  # the env builds it in every episode: a bad one would fail each episode, not the run
         check_predictor_specs([env_predictor])
@@ -289,12 +299,12 @@ def run_benchmark(args: argparse.Namespace) -> int:
     print(f"{len(result.episodes)} episodes ({len(errors)} failed, at most {max_steps} steps each) -> {summaries}, {traces}, {table}")
     for figure in figures:
         print(f"figure: {figure}")
-    replays = render_replays(result.episodes, out / "replays", args.replays, args.replay_formats,
-                             progress=not args.no_progress) if args.replays else {}
-    for paths in replays.values():
+    rendered = render_replays(result.episodes, out / REPLAYS_FOLDER, replays, args.replay_formats,
+                              progress=not args.no_progress) if replays else {}
+    for paths in rendered.values():
         print(f"replay: {', '.join(map(str, paths))}")
     command = " ".join(["senseexpo-bench", *map(shlex.quote, args.argv)]) if getattr(args, "argv", None) is not None else None
-    report = write_report(out, result, reference, figures, replays, command, time.perf_counter() - started)
+    report = write_report(out, result, reference, figures, rendered, command, time.perf_counter() - started)
     for e in errors:
         print(f"{PROG}: episode {e.key.episode_id} failed: {e.error}", file=sys.stderr)
     if errors:

@@ -131,49 +131,92 @@ def frame_step(steps: int, max_frames: int = DEFAULT_MAX_FRAMES) -> int:
     return max(1, math.ceil((steps + 1) / max_frames))
 
 
+@dataclass(frozen=True)
+class ReplaySettings:
+    """How replays are rendered: formats, about how many frames, the map's longest side in a frame (px), frames per second."""
+
+    formats: tuple[str, ...] = ("gif",)
+    max_frames: int = DEFAULT_MAX_FRAMES
+    frame_side_px: int = DEFAULT_FRAME_SIDE_PX
+    fps: float = DEFAULT_FPS
+
+    def __post_init__(self) -> None:
+        check_replay_formats(self.formats)
+        frame_step(1, self.max_frames)  # validates max_frames
+        if not (isinstance(self.frame_side_px, int) and self.frame_side_px >= 64):
+            raise ConfigError(f"replay frame side {self.frame_side_px!r}: must be an integer >= 64 px")
+        if not (isinstance(self.fps, (int, float)) and 0 < self.fps <= 60):
+            raise ConfigError(f"replay fps {self.fps!r}: must be in (0, 60]")
+
+
+class FrameRecorder:
+    """A :func:`~senseexpo_gym.evaluation.runner.play_episode` step hook that renders a frame every ``every_steps`` steps
+    (:func:`~senseexpo_gym.envs.rendering.render_replay_frame`); :meth:`finish` adds the last step's when it was not one."""
+
+    def __init__(self, title_lines: Sequence[str], max_steps: int, every_steps: int, frame_side_px: int = DEFAULT_FRAME_SIDE_PX) -> None:
+        if not (isinstance(every_steps, int) and every_steps >= 1):
+            raise ConfigError(f"every_steps = {every_steps!r}: must be an integer >= 1")
+        self.title_lines = list(title_lines)
+        self.max_steps = max_steps
+        self.every_steps = every_steps
+        self.frame_side_px = frame_side_px
+        self.frames: list[np.ndarray] = []
+        self.frame_steps: list[int] = []
+        self._trail: list[tuple[float, float]] = []
+        self._coverage: list[float] = []
+        self._last: tuple[Any, Any, dict[str, Any]] | None = None
+
+    def __call__(self, env: Any, policy: Any, info: dict[str, Any]) -> None:
+        view = info["planner_view"]
+        self._trail.append(tuple(float(v) for v in env.unwrapped.grid.world_to_cell(view.pose.x_m, view.pose.y_m)))
+        self._coverage.append(float(info["coverage"]))
+        self._last = (env, policy, info)
+        if int(info["step"]) % self.every_steps == 0:
+            self._render(env, policy, info)
+
+    def finish(self) -> None:
+        """Render the last step seen unless it was rendered already."""
+        if self._last is not None and (not self.frame_steps or self.frame_steps[-1] != int(self._last[2]["step"])):
+            self._render(*self._last)
+
+    def _render(self, env: Any, policy: Any, info: dict[str, Any]) -> None:
+        from senseexpo_gym.envs.rendering import render_episode, render_replay_frame
+
+        view = info["planner_view"]
+        goal = policy.goal
+        picture = render_episode(env.unwrapped.grid.cells, view.observed, view.predicted, self._trail[-1], view.pose.heading_rad,
+                                 view.robot_radius_m / view.resolution_m, goal_rc=goal.cell_rc if goal is not None else None,
+                                 trail_rc=np.asarray(self._trail), frontier=frontier_mask(view.observed),
+                                 max_side_px=self.frame_side_px)
+        self.frames.append(render_replay_frame(picture, self.title_lines, self._coverage, self.max_steps, int(info["step"])))
+        self.frame_steps.append(int(info["step"]))
+
+
+def replay_title(key: Any) -> list[str]:
+    """The title lines of an episode's replay: policy, map, start and seed."""
+    start = "default" if key.start is None else key.start
+    return [key.policy, key.map, f"start {start}, seed {key.seed}"]
+
+
 def resimulate(record: EpisodeRecord, where: str = "episode", every_steps: int | None = None,
                max_frames: int = DEFAULT_MAX_FRAMES, frame_side_px: int = DEFAULT_FRAME_SIDE_PX, strict: bool = True) -> Replay:
     """Re-simulate ``record`` (see :func:`replay_job`) and render a frame every ``every_steps`` steps (default: about
     ``max_frames`` frames) and at its last step; with ``strict`` a :class:`ConfigError` when the new trace or
     trajectory differs from the stored one (:func:`first_difference`)."""
-    from senseexpo_gym.envs.rendering import render_episode, render_replay_frame
     from senseexpo_gym.evaluation.runner import play_episode
 
     job = replay_job(record, where)
-    last = record.summary.steps
-    every = every_steps if every_steps is not None else frame_step(last, max_frames)
-    if not (isinstance(every, int) and every >= 1):
-        raise ConfigError(f"every_steps = {every!r}: must be an integer >= 1")
-    start = "default" if record.key.start is None else record.key.start
-    title = [record.key.policy, record.key.map, f"start {start}, seed {record.key.seed}"]
-    frames: list[np.ndarray] = []
-    frame_steps: list[int] = []
-    trail: list[tuple[float, float]] = []
-    coverage: list[float] = []
-
-    def on_step(env: Any, policy: Any, info: dict[str, Any]) -> None:
-        base = env.unwrapped
-        view = info["planner_view"]
-        trail.append(tuple(float(v) for v in base.grid.world_to_cell(view.pose.x_m, view.pose.y_m)))
-        coverage.append(float(info["coverage"]))
-        step = int(info["step"])
-        if step % every and step != last:
-            return
-        goal = policy.goal
-        picture = render_episode(base.grid.cells, view.observed, view.predicted, trail[-1], view.pose.heading_rad,
-                                 view.robot_radius_m / view.resolution_m, goal_rc=goal.cell_rc if goal is not None else None,
-                                 trail_rc=np.asarray(trail), frontier=frontier_mask(view.observed), max_side_px=frame_side_px)
-        frames.append(render_replay_frame(picture, title, coverage, record.max_steps, step))
-        frame_steps.append(step)
-
-    replayed = play_episode(job, on_step)
+    every = every_steps if every_steps is not None else frame_step(record.summary.steps, max_frames)
+    recorder = FrameRecorder(replay_title(record.key), record.max_steps, every, frame_side_px)
+    replayed = play_episode(job, recorder)
     if replayed.termination == "error":
         raise ConfigError(f"{where}: the re-simulation failed: {replayed.error}")
+    recorder.finish()
     difference = first_difference(record, replayed)
     if strict and difference is not None:
         raise ConfigError(f"{where}: the re-simulated episode differs from the stored one ({difference}) although its "
                           "fingerprints match: something it depends on is not deterministic")
-    return Replay(replayed, frames, frame_steps)
+    return Replay(replayed, recorder.frames, recorder.frame_steps)
 
 
 # ---------------------------------------------------------------------- writers
@@ -204,63 +247,76 @@ def _even(frames: Sequence[np.ndarray]) -> list[np.ndarray]:
     return out
 
 
-def write_gif(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float = DEFAULT_FPS) -> Path:
-    """An animated GIF of ``frames`` (looping, the last frame held 2 s), written atomically."""
+def gif_bytes(frames: Sequence[np.ndarray], fps: float = DEFAULT_FPS) -> bytes:
+    """An animated GIF of ``frames`` (looping, the last frame held 2 s)."""
     from PIL import Image
 
     if not frames:
-        raise ConfigError(f"GIF {path}: no frames to write")
-    images = [Image.fromarray(f).quantize(colors=128, method=Image.Quantize.MEDIANCUT) for f in _even(frames)]
+        raise ConfigError("GIF: no frames to write")
+    # FASTOCTREE: a fifth of median cut's time at about the same size; the frames hold few colours (map, tint, overlays)
+    images = [Image.fromarray(f).quantize(colors=64, method=Image.Quantize.FASTOCTREE) for f in _even(frames)]
     durations = [round(1000 / fps)] * len(images)
     durations[-1] = 2000
     buffer = io.BytesIO()
     images[0].save(buffer, format="GIF", save_all=True, append_images=images[1:], duration=durations, loop=0, optimize=True)
-    return atomic_write_bytes(path, buffer.getvalue())
+    return buffer.getvalue()
+
+
+def mp4_bytes(frames: Sequence[np.ndarray], fps: float = DEFAULT_FPS) -> bytes:
+    """An H.264 MP4 of ``frames`` through imageio's ffmpeg plugin (the ``replay`` extra)."""
+    check_replay_formats(["mp4"])
+    import imageio.v2 as imageio
+
+    if not frames:
+        raise ConfigError("MP4: no frames to write")
+    with tempfile.TemporaryDirectory(prefix="senseexpo-replay-") as folder:  # ffmpeg writes to a file, not a stream
+        temp = os.path.join(folder, "replay.mp4")
+        with imageio.get_writer(temp, format="FFMPEG", mode="I", fps=fps, codec="libx264", pixelformat="yuv420p",
+                                macro_block_size=2, ffmpeg_log_level="error") as writer:
+            for frame in _even(frames):
+                writer.append_data(frame)
+        with open(temp, "rb") as stream:
+            return stream.read()
+
+
+#: Encoder of each replay format.
+ENCODERS = {"gif": gif_bytes, "mp4": mp4_bytes}
+
+
+def encode_media(frames: Sequence[np.ndarray], formats: Sequence[str], fps: float = DEFAULT_FPS) -> dict[str, bytes]:
+    """{format: file content} of ``frames`` in each of ``formats``."""
+    check_replay_formats(formats)
+    return {f: ENCODERS[f](frames, fps) for f in formats}
+
+
+def write_media(media: dict[str, bytes], out_dir: str | os.PathLike, episode_id: str) -> list[Path]:
+    """``<out_dir>/<episode_id>.<format>`` for each encoded replay, written atomically; returns the paths."""
+    return [atomic_write_bytes(Path(out_dir) / f"{episode_id}.{fmt}", data) for fmt, data in media.items()]
+
+
+def write_gif(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float = DEFAULT_FPS) -> Path:
+    """:func:`gif_bytes` written atomically to ``path``."""
+    return atomic_write_bytes(path, gif_bytes(frames, fps))
 
 
 def write_mp4(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float = DEFAULT_FPS) -> Path:
-    """An H.264 MP4 of ``frames`` through imageio's ffmpeg plugin (the ``replay`` extra), written atomically."""
-    try:
-        import imageio.v2 as imageio
-        import imageio_ffmpeg  # noqa: F401  (the plugin's ffmpeg binary)
-    except ImportError as exc:
-        raise ConfigError(f"MP4 replays need imageio and imageio-ffmpeg ({exc}); install them with {REPLAY_EXTRA_HINT}, "
-                          "or write GIF only") from exc
-    if not frames:
-        raise ConfigError(f"MP4 {path}: no frames to write")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.mp4", dir=path.parent)
-    os.close(handle)
-    try:
-        writer = imageio.get_writer(temp, format="FFMPEG", mode="I", fps=fps, codec="libx264", pixelformat="yuv420p",
-                                    macro_block_size=2, ffmpeg_log_level="error")
-        with writer:
-            for frame in _even(frames):
-                writer.append_data(frame)
-        os.chmod(temp, 0o644)  # mkstemp makes 0600; the other writers' new files are 0644 (senseexpo_gym.atomic)
-        os.replace(temp, path)
-    finally:
-        if os.path.exists(temp):
-            os.unlink(temp)
-    return path
+    """:func:`mp4_bytes` written atomically to ``path``."""
+    return atomic_write_bytes(path, mp4_bytes(frames, fps))
 
 
 def write_replay(replay: Replay, out_dir: str | os.PathLike, formats: Sequence[str] = ("gif",), fps: float = DEFAULT_FPS) -> list[Path]:
     """``<out_dir>/<episode_id>.<format>`` for each format; returns the paths."""
-    check_replay_formats(formats)
-    writers = {"gif": write_gif, "mp4": write_mp4}
-    return [writers[f](replay.frames, Path(out_dir) / f"{replay.record.key.episode_id}.{f}", fps) for f in formats]
+    return write_media(encode_media(replay.frames, formats, fps), out_dir, replay.record.key.episode_id)
 
 
-def render_replays(episodes: Sequence[EpisodeRecord], out_dir: str | os.PathLike, per_policy: int,
-                   formats: Sequence[str] = ("gif",), progress: bool = True) -> dict[str, list[Path]]:
-    """Replays of the first ``per_policy`` replayable episodes of each policy (in episode order) under ``out_dir``.
+def replay_paths(out_dir: str | os.PathLike, episode_id: str, formats: Sequence[str]) -> list[Path]:
+    """Where the replays of an episode are (or go) under ``out_dir``."""
+    return [Path(out_dir) / f"{episode_id}.{fmt}" for fmt in formats]
 
-    Episodes that cannot be replayed (failed, factory-built) are skipped for the next; returns {episode id: paths}.
-    """
-    from tqdm import tqdm
 
+def chosen_for_replay(episodes: Sequence[EpisodeRecord], per_policy: int) -> list[EpisodeRecord]:
+    """The first ``per_policy`` episodes of each policy (in episode order) that can be replayed (not failed, not
+    factory-built)."""
     if not (isinstance(per_policy, int) and per_policy >= 0):
         raise ConfigError(f"replays per policy = {per_policy!r}: must be an integer >= 0")
     chosen: dict[str, list[EpisodeRecord]] = {}
@@ -269,12 +325,29 @@ def render_replays(episodes: Sequence[EpisodeRecord], out_dir: str | os.PathLike
             picked = chosen.setdefault(record.key.policy, [])
             if len(picked) < per_policy:
                 picked.append(record)
-    todo = [r for picked in chosen.values() for r in picked]
+    return [r for picked in chosen.values() for r in picked]
+
+
+def render_replays(episodes: Sequence[EpisodeRecord], out_dir: str | os.PathLike, per_policy: int,
+                   formats: Sequence[str] = ("gif",), progress: bool = True) -> dict[str, list[Path]]:
+    """The replays of :func:`chosen_for_replay` under ``out_dir``: the files the run rendered as it went (the
+    evaluation loop's ``replays``) where they exist, a re-simulation (:func:`resimulate`) for the others (e.g. episodes
+    a resumed run loaded). Returns {episode id: paths}."""
+    from tqdm import tqdm
+
+    check_replay_formats(formats)
     written: dict[str, list[Path]] = {}
-    for record in tqdm(todo, desc="replays", unit="ep", disable=not progress):
+    todo = []
+    for record in chosen_for_replay(episodes, per_policy):
+        paths = replay_paths(out_dir, record.key.episode_id, formats)
+        if all(p.is_file() for p in paths):
+            written[record.key.episode_id] = paths
+        else:
+            todo.append(record)
+    for record in tqdm(todo, desc="replays", unit="ep", disable=not progress or not todo):
         replay = resimulate(record, where=f"episode {record.key.episode_id}")
         written[record.key.episode_id] = write_replay(replay, out_dir, formats)
-    return written
+    return {r.key.episode_id: written[r.key.episode_id] for r in chosen_for_replay(episodes, per_policy)}
 
 
 # ---------------------------------------------------------------------- command line
@@ -304,6 +377,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 __all__ = [
-    "REPLAY_FORMATS", "Replay", "check_replay_formats", "load_record", "replay_job", "first_difference", "frame_step", "resimulate", "write_gif",
-    "write_mp4", "write_replay", "render_replays", "main",
+    "REPLAY_FORMATS", "Replay", "ReplaySettings", "FrameRecorder", "check_replay_formats", "load_record", "replay_job",
+    "first_difference", "frame_step", "replay_title", "resimulate", "gif_bytes", "mp4_bytes", "encode_media", "write_media",
+    "write_gif", "write_mp4", "write_replay", "replay_paths", "chosen_for_replay", "render_replays", "main",
 ]

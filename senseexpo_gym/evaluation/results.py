@@ -198,6 +198,8 @@ class EpisodeRecord:
     predictors: dict[str, str] | None = None
     trajectory: Trajectory | None = None
     setup: dict[str, Any] | None = None
+    #: Replay files the worker rendered as it ran the episode ({format: content}); not stored in the episode file.
+    media: dict[str, bytes] | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.termination not in TERMINATIONS:

@@ -92,8 +92,12 @@ class EvaluationConfig:
         backend: where episodes run (:mod:`senseexpo_gym.evaluation.executor`): ``"local"`` (this
             machine's processes) or ``"ray"`` (Ray tasks; ``pip install 'senseexpo_gym[ray]'``).
         address: with ``backend="ray"``, ``HOST:PORT`` of a running Ray cluster's head; None = a local Ray instance.
+        replays: render the first this many episodes run of each policy as replays while they run (in the workers),
+            into ``<out_dir>/replays/`` (:mod:`senseexpo_gym.evaluation.replay`; episodes loaded from an earlier run
+            are re-simulated by :func:`~senseexpo_gym.evaluation.replay.render_replays` instead).
+        replay_settings: formats, frames and size of those replays (a ``ReplaySettings``; None = GIF, the defaults).
 
-    ``workers``, ``backend`` and ``address`` say only where episodes run: they are not part of any
+    ``workers``, ``backend``, ``address`` and the replays say only where and how episodes run: they are not part of any
     episode's fingerprint, so results computed on one backend are reused on another.
     """
 
@@ -105,8 +109,12 @@ class EvaluationConfig:
     progress: bool = True
     backend: str = "local"
     address: str | None = None
+    replays: int = 0
+    replay_settings: Any = None
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.replays, int) and self.replays >= 0):
+            raise ConfigError(f"EvaluationConfig.replays = {self.replays!r}: must be an integer >= 0 (episodes per policy)")
         if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
             raise ConfigError(f"EvaluationConfig.max_steps = {self.max_steps!r}: must be an integer >= 1")
         if not (isinstance(self.workers, int) and self.workers >= 1):
@@ -136,6 +144,8 @@ class EpisodeJob:
     out_dir: str | None
     provenance: dict[str, str] = field(default_factory=dict)
     predictors: dict[str, str] | None = None
+    #: Render this episode's replay as it runs (a ``ReplaySettings``; None = no replay): not part of the fingerprint.
+    replay: Any = None
 
 
 # ---------------------------------------------------------------------- map specs
@@ -226,6 +236,11 @@ def evaluate(
         raise ConfigError("evaluate needs at least one policy, one map and one seed")
     jobs = _jobs(policy_specs, map_specs, starts, [int(s) for s in seeds], config)
     _check_unique_episode_ids(jobs)
+    replay_settings = None
+    if config.replays:
+        from senseexpo_gym.evaluation.replay import ReplaySettings
+
+        replay_settings = config.replay_settings or ReplaySettings()
 
     if config.out_dir:  # a killed run may have left half-written temp files (never a half-written episode)
         remove_stale_temp_files(Path(config.out_dir) / EPISODES_FOLDER)
@@ -250,6 +265,14 @@ def evaluate(
             if record.predictors is None:  # an older file: the fingerprint match vouches for the job's predictors
                 record.predictors = job.predictors
             finished[job.key.episode_id] = record
+    if replay_settings is not None:  # the first `replays` episodes of each policy render their replays as they run
+        position = {job.key.episode_id: i for i, job in enumerate(todo)}
+        first: dict[str, int] = {}
+        for job in jobs:
+            first[job.key.policy] = first.get(job.key.policy, 0) + 1
+            i = position.get(job.key.episode_id)
+            if first[job.key.policy] <= config.replays and i is not None and job.policy.factory is None:
+                todo[i] = dataclasses.replace(job, replay=replay_settings)
     executor = make_executor(config.backend, config.workers, config.address) if todo else None
     for record in _run_jobs(todo, config, executor, already_done=len(finished)):
         finished[record.key.episode_id] = record
@@ -331,6 +354,10 @@ def _run_jobs(jobs: list[EpisodeJob], config: EvaluationConfig, executor: Episod
             for record in executor.run(worker_jobs):
                 if config.out_dir:
                     save_episode(Path(config.out_dir), record)
+                    if record.media:
+                        from senseexpo_gym.evaluation.replay import write_media
+
+                        write_media(record.media, Path(config.out_dir) / REPLAYS_FOLDER, record.key.episode_id)
                 yield record
                 bar.update(1)
 
@@ -360,11 +387,33 @@ def _env_for(job: EpisodeJob) -> gym.Env:
     return _ENV_CACHE[cache_key]
 
 
+#: Folder of the replays under an evaluation's out_dir.
+REPLAYS_FOLDER = "replays"
+
+
 def run_episode(job: EpisodeJob) -> EpisodeRecord:
-    """Run one episode and return (and, with an out_dir, store) its record; exceptions become ``termination="error"``."""
-    record = play_episode(job)
+    """Run one episode and return (and, with an out_dir, store) its record; exceptions become ``termination="error"``.
+
+    With ``job.replay`` the episode renders its replay as it runs, encoded into ``record.media`` (written with the record).
+    """
+    recorder = None
+    if job.replay is not None:
+        from senseexpo_gym.evaluation.replay import FrameRecorder, frame_step, replay_title
+
+        recorder = FrameRecorder(replay_title(job.key), job.max_steps, frame_step(job.max_steps, job.replay.max_frames),
+                                 job.replay.frame_side_px)
+    record = play_episode(job, recorder)
+    if recorder is not None and record.termination != "error":
+        from senseexpo_gym.evaluation.replay import encode_media
+
+        recorder.finish()
+        record.media = encode_media(recorder.frames, job.replay.formats, job.replay.fps)
     if job.out_dir:
         save_episode(Path(job.out_dir), record)
+        if record.media:
+            from senseexpo_gym.evaluation.replay import write_media
+
+            write_media(record.media, Path(job.out_dir) / REPLAYS_FOLDER, record.key.episode_id)
     return record
 
 
