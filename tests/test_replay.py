@@ -187,3 +187,21 @@ def test_replays_render_while_the_episodes_run_and_resimulate_when_loaded(tmp_pa
     assert render_replays(again.episodes, tmp_path / "replays", 1, progress=False) == {first: [gif]} and gif.is_file()
     with pytest.raises(ConfigError, match="replays = -1"):
         EvaluationConfig(replays=-1)
+
+
+def test_readme_gif_is_regenerated_under_2_mb(tmp_path):
+    """examples/readme_gif.py, the README's documented command for its picture."""
+    import importlib.util
+    from pathlib import Path
+
+    from PIL import Image
+
+    script = Path(__file__).resolve().parents[1] / "examples" / "readme_gif.py"
+    spec = importlib.util.spec_from_file_location("readme_gif", script)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    out = tmp_path / "house.gif"
+    assert module.main(["--out", str(out)]) == 0
+    assert 0 < out.stat().st_size < module.MAX_BYTES
+    with Image.open(out) as image:
+        assert image.n_frames >= 20
