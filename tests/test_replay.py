@@ -205,3 +205,13 @@ def test_readme_gif_is_regenerated_under_2_mb(tmp_path):
     assert 0 < out.stat().st_size < module.MAX_BYTES
     with Image.open(out) as image:
         assert image.n_frames >= 20
+
+
+def test_render_replays_leaves_out_what_cannot_be_resimulated(run, tmp_path, capsys):
+    out, records = run
+    stale = copy.deepcopy(records["nearest_frontier"])
+    stale.provenance["code"] = "0" * 16  # a record of other code: the run's results stand, its replay is left out
+    written = render_replays([stale, records["senseexpo_frontier"]], tmp_path, per_policy=1, progress=False)
+    assert list(written) == [records["senseexpo_frontier"].key.episode_id]
+    err = capsys.readouterr().err
+    assert "replay skipped" in err and "installed code differ" in err

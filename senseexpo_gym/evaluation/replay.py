@@ -332,7 +332,8 @@ def render_replays(episodes: Sequence[EpisodeRecord], out_dir: str | os.PathLike
                    formats: Sequence[str] = ("gif",), progress: bool = True) -> dict[str, list[Path]]:
     """The replays of :func:`chosen_for_replay` under ``out_dir``: the files the run rendered as it went (the
     evaluation loop's ``replays``) where they exist, a re-simulation (:func:`resimulate`) for the others (e.g. episodes
-    a resumed run loaded). Returns {episode id: paths}."""
+    a resumed run loaded). Returns {episode id: paths}; an episode that cannot be re-simulated (its record names other
+    code or checkpoints than those installed) is left out with one line on stderr."""
     from tqdm import tqdm
 
     check_replay_formats(formats)
@@ -345,9 +346,13 @@ def render_replays(episodes: Sequence[EpisodeRecord], out_dir: str | os.PathLike
         else:
             todo.append(record)
     for record in tqdm(todo, desc="replays", unit="ep", disable=not progress or not todo):
-        replay = resimulate(record, where=f"episode {record.key.episode_id}")
+        try:
+            replay = resimulate(record, where=f"episode {record.key.episode_id}")
+        except ConfigError as exc:  # e.g. the code changed since the run: the results stand, this replay is left out
+            print(f"replay skipped: {exc}", file=sys.stderr)
+            continue
         written[record.key.episode_id] = write_replay(replay, out_dir, formats)
-    return {r.key.episode_id: written[r.key.episode_id] for r in chosen_for_replay(episodes, per_policy)}
+    return {r.key.episode_id: written[r.key.episode_id] for r in chosen_for_replay(episodes, per_policy) if r.key.episode_id in written}
 
 
 # ---------------------------------------------------------------------- command line
