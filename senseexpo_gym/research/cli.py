@@ -150,10 +150,14 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--val-data", dest="val_dir", default=None, help="validation dataset folder (PSNR / SSIM every --val-every steps)")
     parser.add_argument("--out", default=None, help="model checkpoint to write (.pt)")
     for name in ("arch", "steps", "time_budget_s", "batch_size", "lr", "disc_lr", "adv_weight", "resnet_pl_weight", "l1_weight", "bce_weight",
-                 "seed", "val_every", "val_samples", "checkpoint_every", "num_threads", "device", "init_from"):
-        kind = {"arch": str, "device": str, "init_from": str, "steps": int, "batch_size": int, "seed": int, "val_every": int, "val_samples": int,
-                "checkpoint_every": int, "num_threads": int}.get(name, float)
+                 "seed", "val_every", "val_samples", "checkpoint_every", "num_threads", "device", "init_from", "accumulate_steps",
+                 "lr_schedule", "warmup_steps", "lr_min_fraction", "ema_decay"):
+        kind = {"arch": str, "device": str, "init_from": str, "lr_schedule": str, "steps": int, "batch_size": int, "seed": int,
+                "val_every": int, "val_samples": int, "checkpoint_every": int, "num_threads": int, "accumulate_steps": int,
+                "warmup_steps": int}.get(name, float)
         parser.add_argument("--" + name.replace("_", "-"), dest=name, type=kind, default=None, help=f"default {fields[name].default!r}")
+    parser.add_argument("--augment", dest="augment", action="store_true", default=None,
+                        help="the 8 rotations / flips of each window as augmentation (default off)")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
 

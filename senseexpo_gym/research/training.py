@@ -96,6 +96,16 @@ class TrainConfig:
     resumes), whichever comes first. ``init_from`` (a checkpoint path or a shipped predictor name
     such as ``senseexpo-s``) starts the generator from those weights: fine-tuning, e.g. with a BCE
     term added to a model trained with the paper's loss. The discriminator starts afresh.
+
+    The recipe for a longer run (each off by default, so older recipes train as they did):
+    ``augment`` gives every sample of a batch one of the 8 rotations / flips of its square window
+    (:func:`dihedral`, the same for window and label, drawn from (seed, step)); ``accumulate_steps``
+    sums the gradients of that many batches per optimiser step (effective batch ``batch_size`` x
+    ``accumulate_steps``); ``lr_schedule="cosine"`` decays both learning rates along a cosine from
+    their value to ``lr_min_fraction`` of it over ``steps`` after ``warmup_steps`` of linear warm-up;
+    ``ema_decay`` > 0 keeps an exponential moving average of the generator's weights (and BatchNorm
+    statistics; ``torch.optim.swa_utils.AveragedModel``), which validation scores and the checkpoint
+    holds, against the eval-mode dips of the raw weights.
     """
 
     data_dir: str
@@ -119,13 +129,19 @@ class TrainConfig:
     device: str = "auto"
     progress: bool = True
     init_from: str | None = None
+    augment: bool = False
+    accumulate_steps: int = 1
+    lr_schedule: str = "constant"
+    warmup_steps: int = 0
+    lr_min_fraction: float = 0.01
+    ema_decay: float = 0.0
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> ConfigError:
             return ConfigError(f"TrainConfig.{name} = {getattr(self, name)!r}: {why}")
 
         parse_arch(self.arch)
-        for name in ("steps", "batch_size", "val_every", "val_samples", "checkpoint_every", "num_threads"):
+        for name in ("steps", "batch_size", "val_every", "val_samples", "checkpoint_every", "num_threads", "accumulate_steps"):
             value = getattr(self, name)
             if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
                 raise bad(name, "must be an int >= 1")
@@ -135,6 +151,16 @@ class TrainConfig:
         for name in ("adv_weight", "resnet_pl_weight", "l1_weight", "bce_weight"):
             if not (isinstance(getattr(self, name), (int, float)) and math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise bad(name, "must be a finite number >= 0")
+        if not isinstance(self.augment, bool):
+            raise bad("augment", "must be True or False")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise bad("lr_schedule", f"must be one of {list(LR_SCHEDULES)}")
+        if not (isinstance(self.warmup_steps, int) and not isinstance(self.warmup_steps, bool) and 0 <= self.warmup_steps < self.steps):
+            raise bad("warmup_steps", "must be an int in [0, steps)")
+        if not (isinstance(self.lr_min_fraction, (int, float)) and 0 <= self.lr_min_fraction <= 1):
+            raise bad("lr_min_fraction", "must be in [0, 1]")
+        if not (isinstance(self.ema_decay, (int, float)) and 0 <= self.ema_decay < 1):
+            raise bad("ema_decay", "must be in [0, 1) (0 = no EMA)")
         if self.time_budget_s is not None and not self.time_budget_s > 0:
             raise bad("time_budget_s", "must be a positive number of seconds or None")
         if self.device not in ("auto", "cpu", "cuda") and not self.device.startswith("cuda:"):
@@ -143,6 +169,48 @@ class TrainConfig:
     def to_dict(self) -> dict[str, Any]:
         """Plain dict of the fields (stored in checkpoints as the recipe)."""
         return dataclasses.asdict(self)
+
+
+#: ``TrainConfig.lr_schedule`` values.
+LR_SCHEDULES = ("constant", "cosine")
+
+
+def dihedral(x: torch.Tensor, k: int) -> torch.Tensor:
+    """The ``k``-th of the 8 symmetries of the square (last two dims): a transpose when ``k`` >= 4, then ``k % 4``
+    counter-clockwise quarter turns. ``k`` = 0 is the identity; every ``k`` maps a square window onto one."""
+    if not 0 <= int(k) < 8:
+        raise ConfigError(f"dihedral transform {k!r}: must be 0..7")
+    if k >= 4:
+        x = x.transpose(-1, -2)
+    return torch.rot90(x, int(k) % 4, dims=(-2, -1))
+
+
+def augment_batch(windows: torch.Tensor, labels: torch.Tensor, seed: int, step: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each sample's window and label through the same :func:`dihedral` transform, drawn from (``seed``, ``step``)."""
+    choices = np.random.default_rng([seed, step, 8]).integers(0, 8, size=len(windows))
+    out_w = torch.stack([dihedral(w, int(k)) for w, k in zip(windows, choices)])
+    out_l = torch.stack([dihedral(l, int(k)) for l, k in zip(labels, choices)])
+    return out_w.contiguous(), out_l.contiguous()
+
+
+def lr_factor(config: "TrainConfig", step: int) -> float:
+    """The learning-rate multiplier of optimiser step ``step`` (0-based) under ``config.lr_schedule``."""
+    if config.warmup_steps and step < config.warmup_steps:
+        return (step + 1) / config.warmup_steps
+    if config.lr_schedule == "constant":
+        return 1.0
+    span = max(config.steps - config.warmup_steps, 1)
+    progress = min(max(step - config.warmup_steps, 0) / span, 1.0)
+    low = config.lr_min_fraction
+    return low + (1 - low) * 0.5 * (1 + math.cos(math.pi * progress))
+
+
+def make_ema(generator: OccupancyNet, decay: float) -> torch.nn.Module:
+    """``torch.optim.swa_utils.AveragedModel`` keeping ``decay`` * average + (1 - decay) * weights after each update,
+    buffers (BatchNorm statistics) included."""
+    from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
+
+    return AveragedModel(generator, multi_avg_fn=get_ema_multi_avg_fn(decay), use_buffers=True)
 
 
 def parse_arch(arch: str) -> tuple[str, Any, dict[str, Any]]:
@@ -308,6 +376,8 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
     discriminator = PatchDiscriminator(DiscriminatorConfig()).to(device)
     opt_g = torch.optim.Adam(generator.parameters(), lr=config.lr, betas=(0.5, 0.999))
     opt_d = torch.optim.Adam(discriminator.parameters(), lr=config.disc_lr, betas=(0.5, 0.999))
+    ema = make_ema(generator, config.ema_decay) if config.ema_decay > 0 else None
+    generator_parameters = [p for p in generator.parameters() if p.requires_grad]
     resnet_pl, resnet_pl_reason = load_resnet_pl(config.resnet_pl_weight)
     use_resnet_pl = resnet_pl is not None
     if resnet_pl is not None:
@@ -322,7 +392,7 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
     remove_stale_temp_files(out.parent, [out.name, state_path.name, best_path(out).name])
     step, elapsed_s, history = 0, 0.0, []
     if state_path.is_file():
-        step, elapsed_s, history = _restore(state_path, config, use_resnet_pl, generator, discriminator, opt_g, opt_d)
+        step, elapsed_s, history = _restore(state_path, config, use_resnet_pl, generator, discriminator, opt_g, opt_d, ema)
         log.info("resumed %s at step %d (%.0f s trained)", state_path, step, elapsed_s)
 
     order = _BatchOrder(len(dataset), config.seed)
@@ -347,30 +417,54 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
             "device": str(device),
         }
 
+    def shipped() -> OccupancyNet:
+        """The weights validation scores and checkpoints hold: the EMA's when on, else the generator's."""
+        return ema.module if ema is not None else generator
+
     def save() -> None:
-        save_checkpoint(out, generator, extra=model_extra())
+        save_checkpoint(out, shipped(), extra=model_extra())
         state = {
             "step": step, "elapsed_s": elapsed_s, "history": history, "recipe": config.to_dict(), "resnet_pl": use_resnet_pl,
             "generator": generator.state_dict(), "discriminator": discriminator.state_dict(),
             "opt_g": opt_g.state_dict(), "opt_d": opt_d.state_dict(),
             "torch_rng": torch.get_rng_state(),
         }
+        if ema is not None:
+            state["ema"] = ema.state_dict()
         atomic_write(state_path, lambda stream: torch.save(state, stream))
 
     while step < config.steps and (config.time_budget_s is None or elapsed_s < config.time_budget_s):
         started = time.perf_counter()
-        windows, labels = dataset.batch(order.batch(step, config.batch_size))
-        windows, labels = windows.to(device), labels.to(device)
-        loss_g, fake, terms = generator_losses(generator, discriminator, windows, labels, config, resnet_pl)
+        factor = lr_factor(config, step)
+        for group in opt_g.param_groups:
+            group["lr"] = config.lr * factor
+        for group in opt_d.param_groups:
+            group["lr"] = config.disc_lr * factor
+        micro = config.accumulate_steps
         opt_g.zero_grad(set_to_none=True)
-        loss_g.backward()
+        opt_d.zero_grad(set_to_none=True)
+        sums: dict[str, float] = {}
+        for j in range(micro):  # the gradients of `micro` batches summed (each loss / micro): one effective batch
+            index = step * micro + j
+            windows, labels = dataset.batch(order.batch(index, config.batch_size))
+            if config.augment:
+                windows, labels = augment_batch(windows, labels, config.seed, index)
+            windows, labels = windows.to(device), labels.to(device)
+            loss_g, fake, micro_terms = generator_losses(generator, discriminator, windows, labels, config, resnet_pl)
+            # only the generator's gradients: its adversarial term must not reach the discriminator's
+            torch.autograd.backward(loss_g / micro, inputs=generator_parameters)
+            if config.adv_weight > 0:
+                loss_d = discriminator_loss(discriminator, windows, labels, fake)
+                (loss_d / micro).backward()
+                micro_terms["adv_d"] = float(loss_d.detach())
+            for key, value in micro_terms.items():
+                sums[key] = sums.get(key, 0.0) + value / micro
         opt_g.step()
         if config.adv_weight > 0:
-            loss_d = discriminator_loss(discriminator, windows, labels, fake)
-            opt_d.zero_grad(set_to_none=True)
-            loss_d.backward()
             opt_d.step()
-            terms["adv_d"] = float(loss_d.detach())
+        if ema is not None:
+            ema.update_parameters(generator)
+        terms = sums
         step += 1
         elapsed_s += time.perf_counter() - started
         bar.update(1)
@@ -378,11 +472,11 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
         if on_step is not None:
             on_step(step, terms)
         if val_windows is not None and step % config.val_every == 0:
-            metrics = evaluate_windows(generator, val_windows, val_labels, device)
+            metrics = evaluate_windows(shipped(), val_windows, val_labels, device)
             history.append({"step": step, "elapsed_s": round(elapsed_s, 1), **{k: round(v, 4) for k, v in metrics.items()}, "l1": round(terms["l1"], 5)})
             bar.write(f"step {step} ({elapsed_s:.0f} s): val PSNR {metrics['psnr']:.3f} dB, SSIM {metrics['ssim']:.4f}, train L1 {terms['l1']:.4f}")
             if history[-1]["psnr"] >= max(h["psnr"] for h in history):  # compare the same rounded values
-                save_checkpoint(best_path(out), generator, extra=model_extra() | {"selected": f"best validation PSNR, step {step}"})
+                save_checkpoint(best_path(out), shipped(), extra=model_extra() | {"selected": f"best validation PSNR, step {step}"})
         if step % config.checkpoint_every == 0:
             save()
     bar.close()
@@ -404,7 +498,7 @@ def _init_checkpoint_path(spec: str) -> Path:
 
 
 def _restore(path: Path, config: TrainConfig, use_resnet_pl: bool, generator: OccupancyNet, discriminator: PatchDiscriminator,
-             opt_g: torch.optim.Optimizer, opt_d: torch.optim.Optimizer) -> tuple[int, float, list[dict[str, float]]]:
+             opt_g: torch.optim.Optimizer, opt_d: torch.optim.Optimizer, ema: torch.nn.Module | None = None) -> tuple[int, float, list[dict[str, float]]]:
     """Load the resume state of ``path`` into the given modules / optimizers; returns (step, elapsed_s, history).
 
     A run resumes only with the loss it started with: a ResNetPL term that appeared or
@@ -424,6 +518,10 @@ def _restore(path: Path, config: TrainConfig, use_resnet_pl: bool, generator: Oc
         discriminator.load_state_dict(state["discriminator"])
         opt_g.load_state_dict(state["opt_g"])
         opt_d.load_state_dict(state["opt_d"])
+        if ema is not None:
+            if "ema" not in state:
+                raise PredictorError(f"resume state {path} was trained without an EMA (ema_decay 0); resume with ema_decay 0, or use another out path")
+            ema.load_state_dict(state["ema"])
         torch.set_rng_state(state["torch_rng"])
     except PredictorError:
         raise

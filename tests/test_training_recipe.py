@@ -1,0 +1,119 @@
+"""The longer-run training recipe: dihedral augmentation, gradient accumulation, the cosine schedule and weight EMA."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from senseexpo_gym.errors import ConfigError
+from senseexpo_gym.loaders.collections import kth_xml_training_floors
+from senseexpo_gym.predictors.checkpoint import load_checkpoint
+from senseexpo_gym.research import training
+from senseexpo_gym.research.dataset import generate_dataset
+from senseexpo_gym.research.training import TrainConfig, augment_batch, dihedral, lr_factor, make_ema, resume_path, train
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+def test_dihedral_is_the_eight_symmetries_of_the_square_by_hand():
+    x = torch.tensor([[1, 2], [3, 4]])
+    expected = {
+        0: [[1, 2], [3, 4]],  # identity
+        1: [[2, 4], [1, 3]],  # a quarter turn counter-clockwise
+        2: [[4, 3], [2, 1]],
+        3: [[3, 1], [4, 2]],
+        4: [[1, 3], [2, 4]],  # the transpose
+        5: [[3, 4], [1, 2]],
+        6: [[4, 2], [3, 1]],
+        7: [[2, 1], [4, 3]],
+    }
+    for k, want in expected.items():
+        assert dihedral(x, k).tolist() == want, k
+    asymmetric = torch.arange(9).reshape(1, 3, 3)  # leading dims are kept, the last two transformed
+    assert len({tuple(dihedral(asymmetric, k).flatten().tolist()) for k in range(8)}) == 8
+    with pytest.raises(ConfigError, match="0..7"):
+        dihedral(x, 8)
+
+
+def test_augment_batch_moves_window_and_label_together_and_is_seeded():
+    windows = torch.arange(2 * 3 * 4 * 4, dtype=torch.float32).reshape(2, 3, 4, 4)
+    labels = windows[:, :1].clone()  # the label is channel 0: it must stay equal to the transformed channel 0
+    aug_w, aug_l = augment_batch(windows, labels, seed=3, step=5)
+    assert torch.equal(aug_w[:, :1], aug_l)
+    again_w, _ = augment_batch(windows, labels, seed=3, step=5)
+    assert torch.equal(aug_w, again_w)
+    draws = {tuple(augment_batch(windows, labels, seed=3, step=s)[0][0, 0].flatten().tolist()) for s in range(40)}
+    assert len(draws) == 8  # every symmetry occurs
+
+
+def test_lr_factor_warms_up_then_follows_the_cosine():
+    config = TrainConfig(data_dir="d", out="o.pt", steps=110, warmup_steps=10, lr_schedule="cosine", lr_min_fraction=0.1)
+    assert [lr_factor(config, s) for s in (0, 4, 9)] == pytest.approx([0.1, 0.5, 1.0])
+    assert lr_factor(config, 10) == pytest.approx(1.0)
+    assert lr_factor(config, 60) == pytest.approx(0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * 0.5)))  # half way: 0.55
+    assert lr_factor(config, 110) == pytest.approx(0.1)
+    assert lr_factor(TrainConfig(data_dir="d", out="o.pt"), 50) == 1.0  # constant by default
+
+
+def test_ema_keeps_the_moving_average_by_hand():
+    module = torch.nn.Linear(1, 1, bias=False)
+    with torch.no_grad():
+        module.weight.fill_(1.0)
+    ema = make_ema(module, decay=0.9)  # the first update copies the weights (AveragedModel's start)
+    for value in (1.0, 3.0, 5.0):
+        with torch.no_grad():
+            module.weight.fill_(value)
+        ema.update_parameters(module)
+    # 1 -> 0.9 * 1 + 0.1 * 3 = 1.2 -> 0.9 * 1.2 + 0.1 * 5 = 1.58
+    assert float(ema.module.weight.detach()) == pytest.approx(1.58)
+
+
+def test_bad_recipe_values_are_named():
+    for field, value, match in (("lr_schedule", "step", "lr_schedule"), ("ema_decay", 1.0, "ema_decay"),
+                                ("accumulate_steps", 0, "accumulate_steps"), ("warmup_steps", 5, "warmup_steps"),
+                                ("augment", "yes", "augment")):
+        with pytest.raises(ConfigError, match=match):
+            TrainConfig(data_dir="d", out="o.pt", steps=5, **{field: value})
+
+
+@pytest.fixture(scope="module")
+def tiny_dataset(data_root, tmp_path_factory):
+    floor = kth_xml_training_floors(data_root)[0]
+    out = tmp_path_factory.mktemp("tiny-recipe") / "ds"
+    generate_dataset([floor], out, samples=12, seed=5, split="train", window_cells=64, shard_samples=12)
+    return out
+
+
+def test_the_full_recipe_trains_ships_the_ema_and_resumes_identically(tiny_dataset, tmp_path, monkeypatch):
+    monkeypatch.setattr(training, "_resnet_pl_warned", True)
+    monkeypatch.setenv("SENSEEXPO_WEIGHTS", str(tmp_path))  # no ResNetPL weights: the same loss whatever this machine holds
+    common = dict(data_dir=str(tiny_dataset), arch="senseexpo-s", steps=4, batch_size=2, accumulate_steps=2, augment=True,
+                  lr_schedule="cosine", warmup_steps=1, ema_decay=0.5, seed=2, checkpoint_every=2, progress=False)
+    straight = train(TrainConfig(out=str(tmp_path / "straight.pt"), **common))
+    state = torch.load(resume_path(straight.checkpoint), weights_only=True)
+    shipped = torch.load(straight.checkpoint, weights_only=True)["state_dict"]
+    raw, ema = state["generator"], state["ema"]
+    # the checkpoint holds the EMA's weights, not the raw ones
+    name = next(k for k, v in raw.items() if v.is_floating_point() and v.numel() > 1)
+    assert torch.equal(shipped[name], ema["module." + name]) and not torch.equal(shipped[name], raw[name])
+
+    class Killed(Exception):
+        pass
+
+    def kill_after_two(step, terms):
+        if step == 2:
+            raise Killed
+
+    with pytest.raises(Killed):  # killed right after the step-2 state was written
+        train(TrainConfig(out=str(tmp_path / "resumed.pt"), **common), on_step=kill_after_two)
+    resumed = train(TrainConfig(out=str(tmp_path / "resumed.pt"), **common))
+    assert resumed.step == 4
+    again = torch.load(resumed.checkpoint, weights_only=True)["state_dict"]
+    for key, tensor in shipped.items():
+        assert torch.equal(tensor, again[key]), key
+    model, meta = load_checkpoint(straight.checkpoint)
+    assert meta["extra"]["recipe"]["accumulate_steps"] == 2 and meta["extra"]["recipe"]["ema_decay"] == 0.5
+    assert np.isfinite(straight.last_losses["total"])
