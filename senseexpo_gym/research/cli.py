@@ -462,3 +462,37 @@ def _update_shipped(args: argparse.Namespace, argv: Sequence[str] | None) -> int
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(train_main())
+
+
+# --------------------------------------------------------------------------- senseexpo-promote
+PROMOTE_PROG = "senseexpo-promote"
+
+
+def promote_main(argv: Sequence[str] | None = None) -> int:
+    """``senseexpo-promote --candidate FILE.pt --shipped NAME --val-data DIR``: ship a retrained checkpoint only when it
+    beats the shipped one on the validation split (:mod:`senseexpo_gym.research.promotion`); every attempt is logged."""
+    from senseexpo_gym.predictors.pretrained import ONNX_GRAPHS
+    from senseexpo_gym.research.promotion import promote
+
+    parser = OneLineArgumentParser(prog=PROMOTE_PROG, description="Replace a shipped checkpoint by a retrained one when it beats it on validation.")
+    parser.add_argument("--candidate", required=True, help="the retrained checkpoint (.pt)")
+    parser.add_argument("--shipped", required=True, help="the shipped predictor it would replace (e.g. senseexpo-s)")
+    parser.add_argument("--val-data", required=True, help="validation dataset folder (senseexpo-dataset output; never a test floor)")
+    parser.add_argument("--val-samples", type=int, default=None, help="score the first N windows (default: all)")
+    parser.add_argument("--note", default="", help="what this stage was (recorded in the stage log)")
+    parser.add_argument("--dry-run", action="store_true", help="score and log, never replace")
+    args = parser.parse_args(argv)
+
+    def run() -> int:
+        record = promote(args.candidate, args.shipped, args.val_data, args.val_samples, args.note, args.dry_run)
+        print(f"{args.shipped}: candidate PSNR {record.candidate_psnr:.3f} dB / SSIM {record.candidate_ssim:.4f}, shipped "
+              f"{record.shipped_psnr:.3f} / {record.shipped_ssim:.4f} on {record.windows} windows -> "
+              f"{'promoted' if record.promoted else 'kept the shipped weights'}")
+        if record.promoted:
+            print(f"next: re-fit its temperature (senseexpo-calibrate --update-shipped --data VAL_DIR), "
+                  + ("re-export its ONNX graph (senseexpo_gym.predictors.pretrained.export_shipped_graphs), " if args.shipped in ONNX_GRAPHS else "")
+                  + "and regenerate the model card's figures")
+        return 0
+
+    return run_main(PROMOTE_PROG, run, output=args.candidate)
+
