@@ -117,3 +117,18 @@ def test_the_full_recipe_trains_ships_the_ema_and_resumes_identically(tiny_datas
     model, meta = load_checkpoint(straight.checkpoint)
     assert meta["extra"]["recipe"]["accumulate_steps"] == 2 and meta["extra"]["recipe"]["ema_decay"] == 0.5
     assert np.isfinite(straight.last_losses["total"])
+
+
+def test_train_command_takes_the_recipe_flags(tiny_dataset, tmp_path, monkeypatch):
+    from senseexpo_gym.research.cli import train_main
+
+    monkeypatch.setattr(training, "_resnet_pl_warned", True)
+    monkeypatch.setenv("SENSEEXPO_WEIGHTS", str(tmp_path))
+    out = tmp_path / "cli.pt"
+    argv = ["--data", str(tiny_dataset), "--out", str(out), "--steps", "2", "--batch-size", "2", "--augment", "--accumulate-steps", "2",
+            "--lr-schedule", "cosine", "--warmup-steps", "1", "--ema-decay", "0.9", "--no-progress"]
+    assert train_main(argv) == 0
+    recipe = load_checkpoint(out)[1]["extra"]["recipe"]
+    assert (recipe["augment"], recipe["accumulate_steps"], recipe["lr_schedule"], recipe["warmup_steps"], recipe["ema_decay"]) == (
+        True, 2, "cosine", 1, 0.9)
+    assert train_main([*argv[:-1], "--lr-schedule", "linear"]) == 2  # a bad value: one line, status 2
