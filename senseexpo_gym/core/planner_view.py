@@ -55,7 +55,9 @@ class PlannerView:
             vector env sends infos between processes: it would carry the predictor along every step).
         request_prediction: zero-argument callable a reader of the predicted layer calls first when the env has not
             been predicting (lazy prediction, ``ExplorationConfig.predict_every_steps``); it returns the view with the
-            prediction made (None: the view was current). None when the env keeps the prediction up already.
+            prediction made (None: the view was current). None when the env keeps the prediction up already, and in a
+            view that crossed processes (a vector env's infos): a lazy env there needs ``predict_for_metrics=True``
+            or the ``belief_windows`` observation for a policy that reads the prediction.
         frame: the :class:`GridFrame` of the maps (from their shape, ``resolution_m`` and ``origin_m``).
     """
 
