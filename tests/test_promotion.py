@@ -8,21 +8,17 @@ import pytest
 import torch
 
 from senseexpo_gym.errors import ConfigError
-from senseexpo_gym.loaders.collections import kth_xml_training_floors
 from senseexpo_gym.predictors.checkpoint import load_checkpoint, save_checkpoint
 from senseexpo_gym.predictors.pretrained import pretrained_checkpoint_path
-from senseexpo_gym.research.dataset import generate_dataset
 from senseexpo_gym.research.promotion import beats, promote, read_stages, stage_table
+from training_data import training_windows
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
 def val_dir(data_root, tmp_path_factory):
-    floor = kth_xml_training_floors(data_root)[1]
-    out = tmp_path_factory.mktemp("promote-val") / "val"
-    generate_dataset([floor], out, samples=8, seed=11, split="train", window_cells=256, shard_samples=8)
-    return out
+    return training_windows(tmp_path_factory, data_root, "promote-val", floor_index=1, samples=8, seed=11, window_cells=256)
 
 
 def test_beats_needs_higher_psnr_and_no_lower_ssim():

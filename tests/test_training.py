@@ -31,6 +31,7 @@ from senseexpo_gym.research.training import (
     resume_path,
     train,
 )
+from training_data import training_windows
 
 WINDOW_CELLS = 64
 
@@ -41,10 +42,8 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 @pytest.fixture(scope="module")
 def tiny_dataset(data_root, tmp_path_factory):
     """16 samples from one KTH XML training floor, 64-cell windows, seed 7."""
-    floor = kth_xml_training_floors(data_root)[0]
-    out = tmp_path_factory.mktemp("tiny") / "ds"
-    generate_dataset([floor], out, samples=16, seed=7, split="train", window_cells=WINDOW_CELLS, shard_samples=10)
-    return out
+    return training_windows(tmp_path_factory, data_root, "tiny", floor_index=0, samples=16, seed=7, window_cells=WINDOW_CELLS,
+                            shard_samples=10)
 
 
 def _l1_on(data_dir, model) -> float:

@@ -9,11 +9,10 @@ import pytest
 import torch
 
 from senseexpo_gym.errors import ConfigError
-from senseexpo_gym.loaders.collections import kth_xml_training_floors
 from senseexpo_gym.predictors.checkpoint import load_checkpoint
 from senseexpo_gym.research import training
-from senseexpo_gym.research.dataset import generate_dataset
 from senseexpo_gym.research.training import TrainConfig, augment_batch, dihedral, lr_factor, make_ema, resume_path, train
+from training_data import training_windows
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
@@ -81,10 +80,7 @@ def test_bad_recipe_values_are_named():
 
 @pytest.fixture(scope="module")
 def tiny_dataset(data_root, tmp_path_factory):
-    floor = kth_xml_training_floors(data_root)[0]
-    out = tmp_path_factory.mktemp("tiny-recipe") / "ds"
-    generate_dataset([floor], out, samples=12, seed=5, split="train", window_cells=64, shard_samples=12)
-    return out
+    return training_windows(tmp_path_factory, data_root, "tiny-recipe", floor_index=0, samples=12, seed=5, window_cells=64)
 
 
 def test_the_full_recipe_trains_ships_the_ema_and_resumes_identically(tiny_dataset, tmp_path, monkeypatch):

@@ -290,18 +290,8 @@ def encode_media(frames: Sequence[np.ndarray], formats: Sequence[str], fps: floa
 
 
 def write_media(media: dict[str, bytes], out_dir: str | os.PathLike, episode_id: str) -> list[Path]:
-    """``<out_dir>/<episode_id>.<format>`` for each encoded replay, written atomically; returns the paths."""
-    return [atomic_write_bytes(Path(out_dir) / f"{episode_id}.{fmt}", data) for fmt, data in media.items()]
-
-
-def write_gif(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float = DEFAULT_FPS) -> Path:
-    """:func:`gif_bytes` written atomically to ``path``."""
-    return atomic_write_bytes(path, gif_bytes(frames, fps))
-
-
-def write_mp4(frames: Sequence[np.ndarray], path: str | os.PathLike, fps: float = DEFAULT_FPS) -> Path:
-    """:func:`mp4_bytes` written atomically to ``path``."""
-    return atomic_write_bytes(path, mp4_bytes(frames, fps))
+    """Each encoded replay at its :func:`replay_paths` place, written atomically; returns the paths."""
+    return [atomic_write_bytes(path, data) for path, data in zip(replay_paths(out_dir, episode_id, list(media)), media.values())]
 
 
 def write_replay(replay: Replay, out_dir: str | os.PathLike, formats: Sequence[str] = ("gif",), fps: float = DEFAULT_FPS) -> list[Path]:
@@ -337,9 +327,10 @@ def render_replays(episodes: Sequence[EpisodeRecord], out_dir: str | os.PathLike
     from tqdm import tqdm
 
     check_replay_formats(formats)
+    chosen = chosen_for_replay(episodes, per_policy)
     written: dict[str, list[Path]] = {}
     todo = []
-    for record in chosen_for_replay(episodes, per_policy):
+    for record in chosen:
         paths = replay_paths(out_dir, record.key.episode_id, formats)
         if all(p.is_file() for p in paths):
             written[record.key.episode_id] = paths
@@ -352,7 +343,7 @@ def render_replays(episodes: Sequence[EpisodeRecord], out_dir: str | os.PathLike
             print(f"replay skipped: {exc}", file=sys.stderr)
             continue
         written[record.key.episode_id] = write_replay(replay, out_dir, formats)
-    return {r.key.episode_id: written[r.key.episode_id] for r in chosen_for_replay(episodes, per_policy) if r.key.episode_id in written}
+    return {r.key.episode_id: written[r.key.episode_id] for r in chosen if r.key.episode_id in written}
 
 
 # ---------------------------------------------------------------------- command line
@@ -384,5 +375,5 @@ def main(argv: list[str] | None = None) -> int:
 __all__ = [
     "REPLAY_FORMATS", "Replay", "ReplaySettings", "FrameRecorder", "check_replay_formats", "load_record", "replay_job",
     "first_difference", "frame_step", "replay_title", "resimulate", "gif_bytes", "mp4_bytes", "encode_media", "write_media",
-    "write_gif", "write_mp4", "write_replay", "replay_paths", "chosen_for_replay", "render_replays", "main",
+    "write_replay", "replay_paths", "chosen_for_replay", "render_replays", "main",
 ]

@@ -353,11 +353,7 @@ def _run_jobs(jobs: list[EpisodeJob], config: EvaluationConfig, executor: Episod
         with executor:
             for record in executor.run(worker_jobs):
                 if config.out_dir:
-                    save_episode(Path(config.out_dir), record)
-                    if record.media:
-                        from senseexpo_gym.evaluation.replay import write_media
-
-                        write_media(record.media, Path(config.out_dir) / REPLAYS_FOLDER, record.key.episode_id)
+                    _store(Path(config.out_dir), record)
                 yield record
                 bar.update(1)
 
@@ -409,12 +405,17 @@ def run_episode(job: EpisodeJob) -> EpisodeRecord:
         recorder.finish()
         record.media = encode_media(recorder.frames, job.replay.formats, job.replay.fps)
     if job.out_dir:
-        save_episode(Path(job.out_dir), record)
-        if record.media:
-            from senseexpo_gym.evaluation.replay import write_media
-
-            write_media(record.media, Path(job.out_dir) / REPLAYS_FOLDER, record.key.episode_id)
+        _store(Path(job.out_dir), record)
     return record
+
+
+def _store(out_dir: Path, record: EpisodeRecord) -> None:
+    """Write the episode file and, when the episode rendered them, its replays (each atomically)."""
+    save_episode(out_dir, record)
+    if record.media:
+        from senseexpo_gym.evaluation.replay import write_media
+
+        write_media(record.media, out_dir / REPLAYS_FOLDER, record.key.episode_id)
 
 
 #: ``on_step(env, policy, info)``: called after the reset and after every step of :func:`play_episode`.
