@@ -101,15 +101,15 @@ PAPER_REDUCTIONS_PCT = {("kth", "nearest_frontier", 0.9): 92.5, ("kth", "mapex",
 COMPARISON_LEVELS = (0.6, 0.7, 0.8, 0.9)
 
 
-def paper_comparison(result: EvaluationResult) -> str:
+def paper_comparison(result: EvaluationResult, mapex_reference: str = "mapex") -> str:
     """Markdown: every SenseExpo policy's time change vs nearest frontier and vs MapEx at 60-90 %, both measures,
-    beside the paper's figures."""
+    beside the paper's figures; ``mapex_reference`` names the MapEx-style policy (e.g. ``mapex_ensemble``)."""
     lines = ["Time change (100 x (T ratio - 1), T ratio of paired means; mean paired ratio and episodes in brackets; negative =",
              "faster) of each SenseExpo policy against nearest frontier and MapEx-style, on both coverage measures, beside the",
              "paper's figures (the paper does not say which coverage measure they use).", "",
              "| dataset | measure | level | policy | vs nearest frontier | vs MapEx-style | paper |", "|---|---|---|---|---|---|---|"]
     tables = {ref: {(r["dataset"], r["measure"], r["coverage"], r["policy"]): r for r in result.ratio_table(ref, thresholds=COMPARISON_LEVELS)}
-              for ref in ("nearest_frontier", "mapex") if ref in result.policies()}
+              for ref in ("nearest_frontier", mapex_reference) if ref in result.policies()}
 
     def cell(ref: str, key: tuple) -> str:
         row = tables.get(ref, {}).get(key)
@@ -125,7 +125,7 @@ def paper_comparison(result: EvaluationResult) -> str:
                     paper = [f"-{v} % vs {'MapEx' if ref == 'mapex' else 'frontier'}"
                              for (d, ref, lv), v in PAPER_REDUCTIONS_PCT.items() if d == dataset and lv == level]
                     lines.append(f"| {dataset} | {measure} | {int(level * 100)} % | {policy} | {cell('nearest_frontier', key)} | "
-                                 f"{cell('mapex', key)} | {', '.join(paper) or ''} |")
+                                 f"{cell(mapex_reference, key)} | {', '.join(paper) or ''} |")
     return "\n".join(lines) + "\n"
 
 
