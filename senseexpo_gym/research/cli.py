@@ -151,8 +151,8 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", default=None, help="model checkpoint to write (.pt)")
     for name in ("arch", "steps", "time_budget_s", "batch_size", "lr", "disc_lr", "adv_weight", "resnet_pl_weight", "l1_weight", "bce_weight",
                  "seed", "val_every", "val_samples", "checkpoint_every", "num_threads", "device", "init_from", "accumulate_steps",
-                 "lr_schedule", "warmup_steps", "lr_min_fraction", "ema_decay"):
-        kind = {"arch": str, "device": str, "init_from": str, "lr_schedule": str, "steps": int, "batch_size": int, "seed": int,
+                 "lr_schedule", "warmup_steps", "lr_min_fraction", "ema_decay", "teacher", "distill_weight", "init_matching_from"):
+        kind = {"arch": str, "device": str, "init_from": str, "teacher": str, "init_matching_from": str, "lr_schedule": str, "steps": int, "batch_size": int, "seed": int,
                 "val_every": int, "val_samples": int, "checkpoint_every": int, "num_threads": int, "accumulate_steps": int,
                 "warmup_steps": int}.get(name, float)
         parser.add_argument("--" + name.replace("_", "-"), dest=name, type=kind, default=None, help=f"default {fields[name].default!r}")

@@ -116,7 +116,7 @@ def promote(candidate: str | os.PathLike, shipped: str, val_dir: str | os.PathLi
         raise ConfigError(f"weights folder {target_dir}: no {installed.name} to compare with (the shipped {shipped})")
     new_model, meta = load_checkpoint(candidate)
     old_model, old_meta = load_checkpoint(shipped_path)
-    if meta["arch"] != old_meta["arch"] or meta["config"] != old_meta["config"]:
+    if meta["arch"] != old_meta["arch"] or new_model.config != old_model.config:  # configs compared with defaults filled in
         raise ConfigError(f"candidate {candidate} is a {meta['arch']} with another config than the shipped {shipped} "
                           f"({old_meta['arch']}): it cannot replace it")
     windows, labels = load_split_arrays(val_dir, limit=val_samples)

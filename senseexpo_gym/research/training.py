@@ -55,7 +55,7 @@ import torch.nn.functional as F
 from senseexpo_gym.atomic import atomic_write, remove_stale_temp_files
 from senseexpo_gym.errors import ConfigError, MapNotFoundError, PredictorError
 from senseexpo_gym.predictors.base import UNCERTAIN_CHANNEL
-from senseexpo_gym.predictors.checkpoint import load_weights_into, save_checkpoint
+from senseexpo_gym.predictors.checkpoint import load_checkpoint, load_weights_into, read_checkpoint, save_checkpoint
 from senseexpo_gym.predictors.nets import (
     DiscriminatorConfig,
     LamaConfig,
@@ -80,6 +80,8 @@ _ARCH_FAMILIES: dict[str, tuple[str, Any, dict[str, Any]]] = {
     "senseexpo-transformer-only": ("senseexpo_net", SenseExpoNetConfig, {"use_ffc": False}),
     "senseexpo-ffc-only": ("senseexpo_net", SenseExpoNetConfig, {"use_transformer": False}),
     "senseexpo-backbone": ("senseexpo_net", SenseExpoNetConfig, {"use_transformer": False, "use_ffc": False}),
+    # the faster S for robots: every decoder block half as wide (distil it from the full model: ``teacher``)
+    "senseexpo-slim": ("senseexpo_net", SenseExpoNetConfig, {"decoder_width_fraction": 0.5}),
     "unet": ("unet", UNetConfig, {}),
     "lama": ("lama", LamaConfig, {}),
 }
@@ -106,6 +108,11 @@ class TrainConfig:
     ``ema_decay`` > 0 keeps an exponential moving average of the generator's weights (and BatchNorm
     statistics; ``torch.optim.swa_utils.AveragedModel``), which validation scores and the checkpoint
     holds, against the eval-mode dips of the raw weights.
+
+    Distillation (for a slimmer net, e.g. ``senseexpo-slim-s``): ``teacher`` (a checkpoint path or shipped name) adds
+    ``distill_weight`` x the mean |p_student - p_teacher| over the window to the loss, the teacher frozen in eval mode;
+    ``init_matching_from`` starts the student from every tensor of that checkpoint whose name and shape match its own
+    (the encoder and global branch of a full-width teacher), the rest freshly initialised.
     """
 
     data_dir: str
@@ -135,6 +142,9 @@ class TrainConfig:
     warmup_steps: int = 0
     lr_min_fraction: float = 0.01
     ema_decay: float = 0.0
+    teacher: str | None = None
+    distill_weight: float = 1.0
+    init_matching_from: str | None = None
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> ConfigError:
@@ -148,7 +158,7 @@ class TrainConfig:
         for name in ("lr", "disc_lr"):
             if not (isinstance(getattr(self, name), (int, float)) and getattr(self, name) > 0):
                 raise bad(name, "must be a positive number")
-        for name in ("adv_weight", "resnet_pl_weight", "l1_weight", "bce_weight"):
+        for name in ("adv_weight", "resnet_pl_weight", "l1_weight", "bce_weight", "distill_weight"):
             if not (isinstance(getattr(self, name), (int, float)) and math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise bad(name, "must be a finite number >= 0")
         if not isinstance(self.augment, bool):
@@ -161,6 +171,8 @@ class TrainConfig:
             raise bad("lr_min_fraction", "must be in [0, 1]")
         if not (isinstance(self.ema_decay, (int, float)) and 0 <= self.ema_decay < 1):
             raise bad("ema_decay", "must be in [0, 1) (0 = no EMA)")
+        if self.init_from is not None and self.init_matching_from is not None:
+            raise bad("init_matching_from", "give init_from (every tensor) or init_matching_from (the matching ones), not both")
         if self.time_budget_s is not None and not self.time_budget_s > 0:
             raise bad("time_budget_s", "must be a positive number of seconds or None")
         if self.device not in ("auto", "cpu", "cuda") and not self.device.startswith("cuda:"):
@@ -263,14 +275,21 @@ def masked_bce(logits: torch.Tensor, target_real: bool, weights: torch.Tensor) -
 
 def generator_losses(
     generator: OccupancyNet, discriminator: PatchDiscriminator, windows: torch.Tensor, labels: torch.Tensor, config: TrainConfig,
-    resnet_pl: ResNetPerceptualLoss | None = None,
+    resnet_pl: ResNetPerceptualLoss | None = None, teacher: OccupancyNet | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, dict[str, float]]:
-    """(total generator loss, detached probabilities, loss terms) for one batch (ResNetPL only when its module is given)."""
+    """(total generator loss, detached probabilities, loss terms) for one batch (ResNetPL only when its module is given,
+    the distillation term only with a ``teacher``)."""
     logits = generator(windows)
     probabilities = torch.sigmoid(logits)
     l1 = (probabilities - labels).abs().mean()
     total = config.l1_weight * l1
     terms = {"l1": float(l1.detach())}
+    if teacher is not None and config.distill_weight > 0:
+        with torch.no_grad():
+            target = teacher.probabilities(windows)
+        distill = (probabilities - target).abs().mean()
+        total = total + config.distill_weight * distill
+        terms["distill"] = float(distill.detach())
     if config.bce_weight > 0:
         bce = F.binary_cross_entropy_with_logits(logits, labels)
         total = total + config.bce_weight * bce
@@ -372,6 +391,17 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
     generator = build_generator(config.arch, window_cells)
     if config.init_from is not None:
         load_weights_into(_init_checkpoint_path(config.init_from), generator)
+    initialised_from: dict[str, Any] = {}
+    if config.init_matching_from is not None:
+        initialised_from = load_matching_weights(_init_checkpoint_path(config.init_matching_from), generator)
+        log.info("initialised %d tensors from %s (%d left fresh)", len(initialised_from["loaded"]), config.init_matching_from,
+                 len(initialised_from["fresh"]))
+    teacher = None
+    if config.teacher is not None:
+        teacher, _ = load_checkpoint(_init_checkpoint_path(config.teacher))
+        teacher = teacher.to(device).eval()
+        for parameter in teacher.parameters():
+            parameter.requires_grad_(False)
     generator = generator.to(device)
     discriminator = PatchDiscriminator(DiscriminatorConfig()).to(device)
     opt_g = torch.optim.Adam(generator.parameters(), lr=config.lr, betas=(0.5, 0.999))
@@ -415,6 +445,8 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
             "validation": history,
             "parameters": count_parameters(generator),
             "device": str(device),
+            **({"initialised_from": {"checkpoint": config.init_matching_from, "tensors": len(initialised_from["loaded"]),
+                                     "fresh": initialised_from["fresh"]}} if initialised_from else {}),
         }
 
     def shipped() -> OccupancyNet:
@@ -450,7 +482,7 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
             if config.augment:
                 windows, labels = augment_batch(windows, labels, config.seed, index)
             windows, labels = windows.to(device), labels.to(device)
-            loss_g, fake, micro_terms = generator_losses(generator, discriminator, windows, labels, config, resnet_pl)
+            loss_g, fake, micro_terms = generator_losses(generator, discriminator, windows, labels, config, resnet_pl, teacher)
             # only the generator's gradients: its adversarial term must not reach the discriminator's
             torch.autograd.backward(loss_g / micro, inputs=generator_parameters)
             if config.adv_weight > 0:
@@ -482,6 +514,22 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
     bar.close()
     save()
     return TrainResult(step=step, elapsed_s=elapsed_s, checkpoint=out, history=history, last_losses=terms)
+
+
+def load_matching_weights(path: Path, model: OccupancyNet) -> dict[str, list[str]]:
+    """Copy into ``model`` every tensor of checkpoint ``path`` whose name and shape match; the rest stay as they are.
+
+    Returns the names ``loaded`` and those left ``fresh``; a checkpoint of another architecture, or one sharing no
+    tensor with the model, is refused (nothing would be initialised)."""
+    payload = read_checkpoint(path)
+    if payload["arch"] != model.arch_name:
+        raise PredictorError(f"init_matching_from {path}: architecture {payload['arch']!r}, the model is {model.arch_name!r}")
+    own = model.state_dict()
+    matching = {name: tensor for name, tensor in payload["state_dict"].items() if name in own and own[name].shape == tensor.shape}
+    if not matching:
+        raise PredictorError(f"init_matching_from {path}: no tensor matches the model's names and shapes")
+    model.load_state_dict(matching, strict=False)
+    return {"loaded": sorted(matching), "fresh": sorted(set(own) - set(matching))}
 
 
 def _init_checkpoint_path(spec: str) -> Path:

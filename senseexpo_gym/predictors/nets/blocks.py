@@ -250,8 +250,12 @@ class UNetBackbone(nn.Module):
         bottleneck_extra_channels: int = 0,
         dropout_p: float = 0.0,
         dropout_levels: int = 0,
+        decoder_widths: tuple[int, ...] | None = None,
     ) -> None:
         super().__init__()
+        decoder_widths = tuple(widths) if decoder_widths is None else tuple(decoder_widths)
+        if len(decoder_widths) != len(widths):
+            raise ValueError(f"decoder_widths {decoder_widths} must have one width per encoder level ({len(widths)})")
         self.encoder = nn.ModuleList(
             EncoderLevel(in_channels if i == 0 else widths[i - 1], width, convs_per_level, downsample=i > 0) for i, width in enumerate(widths)
         )
@@ -259,10 +263,11 @@ class UNetBackbone(nn.Module):
         n_up = len(widths) - 1
         for step in range(n_up):  # deepest first
             level = n_up - 1 - step
-            in_up = widths[level + 1] + (bottleneck_extra_channels if step == 0 else 0)
+            # the first block takes the (widened) bottleneck, every later one the decoder block below it
+            in_up = widths[level + 1] + bottleneck_extra_channels if step == 0 else decoder_widths[level + 1]
             dropout = dropout_p if step < dropout_levels else 0.0
-            self.decoder.append(UpConcatBlock(in_up, widths[level], widths[level], convs_per_level, dropout))
-        self.head = nn.Conv2d(widths[0], 1, kernel_size=1)
+            self.decoder.append(UpConcatBlock(in_up, widths[level], decoder_widths[level], convs_per_level, dropout))
+        self.head = nn.Conv2d(decoder_widths[0], 1, kernel_size=1)
 
     def encode(self, x: torch.Tensor) -> list[torch.Tensor]:
         """Features of every encoder level, full resolution first, bottleneck last."""

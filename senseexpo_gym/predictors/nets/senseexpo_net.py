@@ -56,6 +56,14 @@ class SenseExpoNetConfig(NetConfig):
     use_ffc: bool = True
     dropout_p: float = 0.5
     dropout_levels: int = 3
+    #: Width of each decoder block as a fraction of its encoder level's (1 = the paper's symmetric U-Net); a slimmer
+    #: decoder is the cheap way to a faster S (the full-resolution decoder convolutions cost the most).
+    decoder_width_fraction: float = 1.0
+
+    @property
+    def decoder_widths(self) -> tuple[int, ...]:
+        """Channels of the decoder block at each level (full resolution first)."""
+        return tuple(max(1, round(width * self.decoder_width_fraction)) for width in self.encoder_widths)
 
     @property
     def patch_cells(self) -> int:
@@ -81,6 +89,7 @@ class SenseExpoNetConfig(NetConfig):
         self._require(0.0 < self.ffc_global_ratio < 1.0, "ffc_global_ratio", "must lie in (0, 1)")
         self._require(0.0 <= self.dropout_p < 1.0, "dropout_p", "must lie in [0, 1)")
         self._require(0 <= self.dropout_levels <= len(self.encoder_widths) - 1, "dropout_levels", "must be between 0 and the number of decoder blocks")
+        self._require(0.0 < self.decoder_width_fraction <= 1.0, "decoder_width_fraction", "must lie in (0, 1]")
 
 
 class SenseExpoNet(OccupancyNet):
@@ -115,6 +124,7 @@ class SenseExpoNet(OccupancyNet):
             bottleneck_extra_channels=cfg.embed_dim if cfg.has_global_branch else 0,
             dropout_p=cfg.dropout_p,
             dropout_levels=cfg.dropout_levels,
+            decoder_widths=cfg.decoder_widths,
         )
 
     @property
