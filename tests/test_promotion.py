@@ -34,7 +34,7 @@ def test_a_worse_candidate_is_logged_and_not_shipped_a_better_one_is(val_dir, tm
     weights = tmp_path / "weights"
     weights.mkdir()
     shipped = shutil.copy(real, weights / real.name)  # a copy of the shipped weights folder
-    model, _ = load_checkpoint(real)
+    model, real_meta = load_checkpoint(real)
     with torch.no_grad():  # a damaged copy of the shipped network: it must lose
         for p in model.parameters():
             p.add_(torch.randn_like(p) * 0.5)
@@ -47,7 +47,8 @@ def test_a_worse_candidate_is_logged_and_not_shipped_a_better_one_is(val_dir, tm
     assert record.promoted and record.candidate_psnr > record.shipped_psnr
     assert content_sha256(shipped) == content_sha256(real)
     stages = read_stages(weights)
-    assert [(s.note, s.promoted, s.steps) for s in stages] == [("damaged on purpose", False, 12), ("the real weights back", True, 1198)]  # the shipped S: 1198 steps
+    real_steps = real_meta["extra"]["step"]  # the shipped S's own record of its (last stage's) steps
+    assert [(s.note, s.promoted, s.steps) for s in stages] == [("damaged on purpose", False, 12), ("the real weights back", True, real_steps)]
     table = stage_table(stages)
     assert table.count("\n") == 3 and "| no |" in table and "| yes |" in table
 
