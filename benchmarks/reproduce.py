@@ -377,6 +377,7 @@ def select_checkpoint(out: Path, val_dir: Path) -> tuple[Path, dict[str, float]]
 
 def table2(args: argparse.Namespace, argv: Sequence[str]) -> int:
     """Table II: every ablation variant at S, ``--seeds`` runs each at the same budget, scored on KTH test windows."""
+    from senseexpo_gym.predictors.checkpoint import load_checkpoint
     from senseexpo_gym.research.cli import evaluate_predictors
     from senseexpo_gym.research.dataset import refuse_test_floors
     from senseexpo_gym.research.training import TrainConfig, train
@@ -397,9 +398,10 @@ def table2(args: argparse.Namespace, argv: Sequence[str]) -> int:
                                  steps=args.steps, time_budget_s=args.budget_s, progress=not args.tiny, **recipe)
             result = train(config)  # resumes from <out>.resume.pt; returns at once when the run is complete
             chosen, scores = select_checkpoint(out, val_dir)
+            resnet_pl = bool(load_checkpoint(chosen)[1]["extra"].get("resnet_pl"))  # on only when its weights were present
             row = evaluate_predictors([str(chosen)], kth_test, TINY_SAMPLES if args.tiny else None, with_perceptual=True)[0]
             per_run.append({"variant": label, "arch": arch, "seed": seed, "steps": result.step, "train_s": round(result.elapsed_s),
-                            "checkpoint": chosen.name, "val_psnr": scores["val_psnr"], "params": row["params"],
+                            "checkpoint": chosen.name, "resnet_pl": resnet_pl, "val_psnr": scores["val_psnr"], "params": row["params"],
                             "psnr": row["psnr"], "ssim": row["ssim"], "lpips_alex": row["lpips_alex"], "fid": row["fid"]})
             print(f"{arch} seed {seed}: {result.step} steps, {result.elapsed_s:.0f} s; KTH test {row['psnr']:.3f} dB / "
                   f"{row['ssim']:.4f} ({chosen.name})", flush=True)
@@ -411,10 +413,13 @@ def table2(args: argparse.Namespace, argv: Sequence[str]) -> int:
         table.append([label, params_label(runs[0]["params"]), len(runs), mean_std([r["psnr"] for r in runs]),
                       mean_std([r["ssim"] for r in runs], 4), mean_std(lpips, 4) if lpips else "n/a (weights absent)",
                       *(paper[:3] if paper else ("—", None, None))])
+    pl_runs = sum(r["resnet_pl"] for r in per_run)
+    pl_text = ("+ ResNetPL" if pl_runs == len(per_run) else "ResNetPL off: no ADE20k weights here" if pl_runs == 0
+               else f"ResNetPL in {pl_runs} of {len(per_run)} runs (column resnet_pl)")
     budget = f"{args.budget_s:.0f} s of training or {args.steps} steps, whichever came first," if args.budget_s else f"{args.steps} steps"
     lines = ["# Table II: the ablation at size S (KTH test split)", "",
              f"Each variant trained {len(args.seeds)} times (seeds {', '.join(map(str, args.seeds))}) with the shipped models' "
-             f"recipe (paper loss L_adv + L_1, ResNetPL off: no ADE20k weights here; batch {recipe['batch_size']}, lr 1e-3) for "
+             f"recipe (the paper's loss L_adv + L_1, {pl_text}; batch {recipe['batch_size']}, lr 1e-3) for "
              f"{budget} on `{train_dir}`; the final or the best-validation "
              "checkpoint, whichever scores the higher PSNR on kth-val (KTH XML training floors), is scored on the KTH test "
              "windows. Cells: mean ± sample std over the seeds. The paper's figures are a mean over five seeds.", ""]

@@ -82,6 +82,8 @@ def test_table2_tiny_and_its_split_guard(work: Path, tmp_path: Path, one_torch_t
         psnr = [float(r["psnr"]) for r in runs if r["arch"] == arch]
         assert f"{statistics.fmean(psnr):.3f} ± {statistics.stdev(psnr):.3f}" in readme, arch
     assert "| 9.026 | 0.718 |" in readme  # the paper's full model beside ours
+    # the loss it states is the one the runs had: ResNetPL only where its weights were present (not on this machine)
+    assert all(r["resnet_pl"] == "False" for r in runs) and "ResNetPL off: no ADE20k weights here" in readme
     # a second run resumes: nothing retrains, the same checkpoints are scored again
     assert reproduce.main(["table2", "--tiny", "--variants", "senseexpo-s", "--seeds", "0", "--out", str(tmp_path / "again"),
                            "--work", str(work)]) == 0
