@@ -37,7 +37,7 @@ import torch
 from senseexpo_gym.predictors.nets import OccupancyNet, SenseExpoNet, SenseExpoNetConfig, UNet, UNetConfig, count_parameters
 from senseexpo_gym.predictors.pretrained import pretrained_checkpoint_path
 from senseexpo_gym.predictors.registry import make_predictor
-from senseexpo_gym.predictors.torch_predictor import TorchPredictor, export_onnx
+from senseexpo_gym.predictors.torch_predictor import TorchPredictor, _cpu_session, export_onnx
 
 WINDOW_CELLS = 256
 TARGET_MS = 30.0
@@ -84,17 +84,11 @@ def build_paths(model: OccupancyNet, x: torch.Tensor, compile_model: bool, onnx_
         except Exception as exc:  # a missing compiler or an inductor bug: report, keep the other paths
             print(f"    torch.compile unavailable: {type(exc).__name__}: {str(exc).splitlines()[0][:120]}")
 
-    try:
-        import onnxruntime
-
+    try:  # without onnx / onnxruntime (ModuleNotFoundError from the export or the session) the ONNX paths are skipped
         onnx_path = export_onnx(model, onnx_dir / f"{model.arch_name}.onnx", WINDOW_CELLS)
         x_np = x.numpy()
-        for name, spinning in (("onnxruntime", "1"), ("ort-no-spin", "0")):
-            options = onnxruntime.SessionOptions()
-            options.intra_op_num_threads = torch.get_num_threads()
-            options.inter_op_num_threads = 1
-            options.add_session_config_entry("session.intra_op.allow_spinning", spinning)
-            session = onnxruntime.InferenceSession(str(onnx_path), options, providers=["CPUExecutionProvider"])
+        for name, spinning in (("onnxruntime", True), ("ort-no-spin", False)):
+            session = _cpu_session(onnx_path, torch.get_num_threads(), allow_spinning=spinning)  # the env's session options
             paths[name] = lambda session=session: session.run(None, {"windows": x_np})[0]
     except ModuleNotFoundError as exc:
         print(f"    ONNX Runtime path skipped: {exc}")

@@ -27,19 +27,15 @@ import torch  # noqa: E402
 from bench_predictor_latency import realistic_window  # noqa: E402
 from senseexpo_gym.predictors.checkpoint import load_checkpoint  # noqa: E402
 from senseexpo_gym.predictors.nets import SenseExpoNet, SenseExpoNetConfig, count_parameters  # noqa: E402
-from senseexpo_gym.predictors.torch_predictor import export_onnx  # noqa: E402
+from senseexpo_gym.predictors.torch_predictor import _cpu_session, export_onnx  # noqa: E402
 
 TARGET_MS = 15.0
 
 
 def time_session(path: Path, window: object, threads: int, runs: int, warmup: int = 5) -> list[float]:
-    """Milliseconds per call of one ONNX Runtime session, ``runs`` calls after ``warmup``."""
-    import onnxruntime
-
-    options = onnxruntime.SessionOptions()
-    options.intra_op_num_threads = threads
-    options.inter_op_num_threads = 1
-    session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    """Milliseconds per call of one ONNX Runtime session (the env's options, intra-op spinning on), ``runs`` calls after
+    ``warmup``."""
+    session = _cpu_session(path, threads, allow_spinning=True)
     times = []
     for i in range(warmup + runs):
         started = time.perf_counter()
