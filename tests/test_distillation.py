@@ -6,11 +6,11 @@ import pytest
 import torch
 
 from senseexpo_gym.errors import ConfigError, PredictorError
-from senseexpo_gym.predictors.checkpoint import load_checkpoint, save_checkpoint
+from senseexpo_gym.predictors.checkpoint import load_checkpoint, load_matching_weights, save_checkpoint
 from senseexpo_gym.predictors.nets import SenseExpoNet, SenseExpoNetConfig, UNet, UNetConfig, count_parameters
 from senseexpo_gym.predictors.pretrained import pretrained_checkpoint_path
 from senseexpo_gym.research.cli import train_main
-from senseexpo_gym.research.training import TrainConfig, build_generator, generator_losses, load_matching_weights, train
+from senseexpo_gym.research.training import TrainConfig, build_generator, generator_losses, train
 from senseexpo_gym.predictors.nets.discriminator import DiscriminatorConfig, PatchDiscriminator
 from training_data import training_windows
 

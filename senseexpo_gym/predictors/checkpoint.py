@@ -126,6 +126,23 @@ def load_weights_into(path: str | Path, model: ConfiguredNet) -> dict[str, Any]:
     return {"arch": payload["arch"], "config": dict(payload["config"]), "extra": payload["extra"]}
 
 
+def load_matching_weights(path: str | Path, model: ConfiguredNet) -> dict[str, list[str]]:
+    """Copy into ``model`` every tensor of checkpoint ``path`` whose name and shape match; the rest stay as they are.
+
+    Returns the names ``loaded`` and those left ``fresh``; a checkpoint of another architecture, or one sharing no
+    tensor with the model, is refused (nothing would be initialised)."""
+    path = Path(path)
+    payload = read_checkpoint(path)
+    if payload["arch"] != model.arch_name:
+        raise PredictorError(f"init_matching_from {path}: architecture {payload['arch']!r}, the model is {model.arch_name!r}")
+    own = model.state_dict()
+    matching = {name: tensor for name, tensor in payload["state_dict"].items() if name in own and own[name].shape == tensor.shape}
+    if not matching:
+        raise PredictorError(f"init_matching_from {path}: no tensor matches the model's names and shapes")
+    model.load_state_dict(matching, strict=False)
+    return {"loaded": sorted(matching), "fresh": sorted(set(own) - set(matching))}
+
+
 def _check_config_matches(path: Path, saved: Mapping[str, Any], expected: Mapping[str, Any]) -> None:
     """Raise :class:`PredictorError` listing each expected config field whose saved value differs."""
     differences = [f"{key}: file has {saved.get(key, '<absent>')!r}, expected {value!r}" for key, value in expected.items() if _as_plain(saved.get(key)) != _as_plain(value)]

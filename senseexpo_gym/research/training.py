@@ -55,7 +55,7 @@ import torch.nn.functional as F
 from senseexpo_gym.atomic import atomic_write, remove_stale_temp_files
 from senseexpo_gym.errors import ConfigError, MapNotFoundError, PredictorError
 from senseexpo_gym.predictors.base import UNCERTAIN_CHANNEL
-from senseexpo_gym.predictors.checkpoint import load_checkpoint, load_weights_into, read_checkpoint, save_checkpoint
+from senseexpo_gym.predictors.checkpoint import load_checkpoint, load_matching_weights, load_weights_into, save_checkpoint
 from senseexpo_gym.predictors.nets import (
     DiscriminatorConfig,
     LamaConfig,
@@ -514,22 +514,6 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
     bar.close()
     save()
     return TrainResult(step=step, elapsed_s=elapsed_s, checkpoint=out, history=history, last_losses=terms)
-
-
-def load_matching_weights(path: Path, model: OccupancyNet) -> dict[str, list[str]]:
-    """Copy into ``model`` every tensor of checkpoint ``path`` whose name and shape match; the rest stay as they are.
-
-    Returns the names ``loaded`` and those left ``fresh``; a checkpoint of another architecture, or one sharing no
-    tensor with the model, is refused (nothing would be initialised)."""
-    payload = read_checkpoint(path)
-    if payload["arch"] != model.arch_name:
-        raise PredictorError(f"init_matching_from {path}: architecture {payload['arch']!r}, the model is {model.arch_name!r}")
-    own = model.state_dict()
-    matching = {name: tensor for name, tensor in payload["state_dict"].items() if name in own and own[name].shape == tensor.shape}
-    if not matching:
-        raise PredictorError(f"init_matching_from {path}: no tensor matches the model's names and shapes")
-    model.load_state_dict(matching, strict=False)
-    return {"loaded": sorted(matching), "fresh": sorted(set(own) - set(matching))}
 
 
 def _init_checkpoint_path(spec: str) -> Path:
