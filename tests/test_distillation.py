@@ -109,3 +109,85 @@ def test_distilled_slim_training_run_from_the_command_line(tiny_dataset, tmp_pat
     # the run resumes with its teacher: two more steps continue from the resume state
     result = train(TrainConfig(**{**recipe, "steps": 4, "progress": False}))
     assert result.step == 4
+
+
+def test_pruning_a_decoder_to_its_own_width_copies_it_exactly():
+    torch.manual_seed(1)
+    full = SenseExpoNet(SenseExpoNetConfig.for_size("S", window_cells=64)).eval()
+    pruned = full.backbone.pruned_decoder_state(full.backbone.state_dict())
+    own = full.backbone.state_dict()
+    assert set(pruned) == {name for name in own if name.startswith(("decoder.", "head."))}
+    for name, tensor in pruned.items():
+        assert torch.equal(tensor, own[name]), name
+
+
+def _teacher_whose_dropped_channels_are_dead(student_widths: tuple[int, ...]) -> SenseExpoNet:
+    """A full-width S whose every decoder convolution has only ``student_widths`` live output channels (BatchNorm scale
+    and shift 0 elsewhere, so ReLU makes them exactly 0) and whose deconvolutions feed their next convolution through
+    that many channels only: the function a pruned student can represent exactly, if it keeps the right channels."""
+    torch.manual_seed(3)
+    teacher = SenseExpoNet(SenseExpoNetConfig.for_size("S", window_cells=64)).eval()
+    generator = torch.Generator().manual_seed(4)
+    with torch.no_grad():
+        for block, width in zip(teacher.backbone.decoder, reversed(student_widths[:-1]), strict=True):
+            wide = block.up.weight.shape[1]
+            live_up = torch.randperm(wide, generator=generator)[:width]
+            dead_up = torch.ones(wide, dtype=torch.bool)
+            dead_up[live_up] = False
+            block.convs[0][0].weight[:, :wide][:, dead_up] = 0.0  # the next conv ignores the dead deconv channels
+            for conv in block.convs:
+                norm = conv[1]
+                norm.weight.copy_(norm.weight.abs() + 0.1)
+                norm.running_var.uniform_(0.5, 1.5, generator=generator)
+                norm.running_mean.normal_(0.0, 0.1, generator=generator)
+                dead = torch.ones(norm.weight.shape[0], dtype=torch.bool)
+                dead[torch.randperm(norm.weight.shape[0], generator=generator)[:width]] = False
+                norm.weight[dead] = 0.0
+                norm.bias[dead] = 0.0
+    return teacher
+
+
+def test_pruning_keeps_the_live_channels_so_the_student_computes_the_teacher_exactly(tmp_path):
+    student_config = SenseExpoNetConfig.for_size("S", window_cells=64, decoder_width_fraction=0.5)
+    teacher = _teacher_whose_dropped_channels_are_dead(student_config.decoder_widths)
+    path = save_checkpoint(tmp_path / "teacher.pt", teacher)
+    student = SenseExpoNet(student_config)
+    result = load_matching_weights(path, student, prune_decoder=True)
+    narrower = {n for n, t in student.state_dict().items() if t.shape != teacher.state_dict()[n].shape}
+    assert not result["fresh"] and narrower and narrower <= set(result["pruned"])
+    student.eval()
+    windows = torch.zeros(2, 3, 64, 64)
+    windows[:, 1] = 1.0
+    windows[:, 1, 20:40, 10:50] = 0.0
+    windows[:, 0, 20:40, 10:50] = 1.0
+    windows[0, 2, 30:32, 10:50] = 1.0
+    with torch.no_grad():
+        assert torch.allclose(student(windows), teacher(windows), atol=1e-5)
+    # without pruning the same student starts elsewhere: the check above is not vacuous
+    fresh = SenseExpoNet(student_config)
+    load_matching_weights(path, fresh)
+    with torch.no_grad():
+        assert not torch.allclose(fresh.eval()(windows), teacher(windows), atol=1e-2)
+    with pytest.raises(PredictorError, match="U-Net decoder"):
+        from senseexpo_gym.predictors.nets import LamaConfig, LamaGenerator
+        lama = LamaGenerator(LamaConfig.for_size("S"))
+        load_matching_weights(save_checkpoint(tmp_path / "lama.pt", lama), LamaGenerator(LamaConfig.for_size("S")), prune_decoder=True)
+
+
+def test_prune_decoder_needs_a_checkpoint_to_prune():
+    with pytest.raises(ConfigError, match="prune_decoder"):
+        TrainConfig(data_dir="d", out="o.pt", prune_decoder=True)
+
+
+def test_a_distillation_run_refuses_to_resume_against_a_changed_teacher(tiny_dataset, tmp_path):
+    torch.manual_seed(5)
+    teacher_path = save_checkpoint(tmp_path / "teacher.pt", SenseExpoNet(SenseExpoNetConfig.for_size("S", window_cells=64)))
+    out = tmp_path / "slim.pt"
+    args = ["--arch", "senseexpo-slim-s", "--data", str(tiny_dataset), "--out", str(out), "--batch-size", "2", "--teacher",
+            str(teacher_path), "--init-matching-from", str(teacher_path), "--prune-decoder", "--no-progress", "--checkpoint-every", "1"]
+    assert train_main([*args, "--steps", "2"]) == 0
+    _, meta = load_checkpoint(out)
+    assert meta["extra"]["initialised_from"]["pruned"] and not meta["extra"]["initialised_from"]["fresh"]
+    save_checkpoint(teacher_path, SenseExpoNet(SenseExpoNetConfig.for_size("S", window_cells=64)))  # "promoted" meanwhile
+    with pytest.raises(PredictorError, match="teacher"):
+        train(TrainConfig(**{**meta["extra"]["recipe"], "steps": 4, "progress": False}))

@@ -24,6 +24,7 @@ import torch
 from senseexpo_gym.atomic import atomic_write
 from senseexpo_gym.errors import ConfigError, MapNotFoundError, PredictorError
 from senseexpo_gym.predictors.nets import ARCHITECTURES, ConfiguredNet, build_network
+from senseexpo_gym.predictors.nets.blocks import UNetBackbone
 
 CHECKPOINT_FORMAT = "senseexpo_gym.checkpoint"
 CHECKPOINT_FORMAT_VERSION = 1
@@ -126,21 +127,35 @@ def load_weights_into(path: str | Path, model: ConfiguredNet) -> dict[str, Any]:
     return {"arch": payload["arch"], "config": dict(payload["config"]), "extra": payload["extra"]}
 
 
-def load_matching_weights(path: str | Path, model: ConfiguredNet) -> dict[str, list[str]]:
+def load_matching_weights(path: str | Path, model: ConfiguredNet, prune_decoder: bool = False) -> dict[str, list[str]]:
     """Copy into ``model`` every tensor of checkpoint ``path`` whose name and shape match; the rest stay as they are.
 
-    Returns the names ``loaded`` and those left ``fresh``; a checkpoint of another architecture, or one sharing no
-    tensor with the model, is refused (nothing would be initialised)."""
+    With ``prune_decoder`` a model whose U-Net decoder is narrower than the checkpoint's gets its decoder and head
+    pruned from the checkpoint's (:meth:`UNetBackbone.pruned_decoder_state`, listed as ``pruned``) instead of fresh.
+    Returns the names ``loaded``, ``pruned`` and those left ``fresh``; a checkpoint of another architecture, or one
+    sharing no tensor with the model, is refused (nothing would be initialised)."""
     path = Path(path)
     payload = read_checkpoint(path)
     if payload["arch"] != model.arch_name:
         raise PredictorError(f"init_matching_from {path}: architecture {payload['arch']!r}, the model is {model.arch_name!r}")
     own = model.state_dict()
-    matching = {name: tensor for name, tensor in payload["state_dict"].items() if name in own and own[name].shape == tensor.shape}
+    source = payload["state_dict"]
+    matching = {name: tensor for name, tensor in source.items() if name in own and own[name].shape == tensor.shape}
     if not matching:
         raise PredictorError(f"init_matching_from {path}: no tensor matches the model's names and shapes")
-    model.load_state_dict(matching, strict=False)
-    return {"loaded": sorted(matching), "fresh": sorted(set(own) - set(matching))}
+    pruned: dict[str, torch.Tensor] = {}
+    if prune_decoder:
+        backbone = getattr(model, "backbone", None)
+        if not isinstance(backbone, UNetBackbone):
+            raise PredictorError(f"init_matching_from {path}: prune_decoder needs a U-Net decoder, {model.arch_name!r} has none")
+        wider = {name[len("backbone."):]: tensor for name, tensor in source.items() if name.startswith("backbone.")}
+        try:
+            pruned = {f"backbone.{name}": tensor for name, tensor in backbone.pruned_decoder_state(wider).items()}
+        except (KeyError, IndexError, RuntimeError) as error:
+            raise PredictorError(f"init_matching_from {path}: its decoder cannot be pruned to the model's ({error})") from error
+        pruned = {name: tensor for name, tensor in pruned.items() if name not in matching}
+    model.load_state_dict({**matching, **pruned}, strict=False)
+    return {"loaded": sorted(matching), "pruned": sorted(pruned), "fresh": sorted(set(own) - set(matching) - set(pruned))}
 
 
 def _check_config_matches(path: Path, saved: Mapping[str, Any], expected: Mapping[str, Any]) -> None:

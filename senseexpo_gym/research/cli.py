@@ -158,6 +158,9 @@ def train_main(argv: Sequence[str] | None = None) -> int:
         parser.add_argument("--" + name.replace("_", "-"), dest=name, type=kind, default=None, help=f"default {fields[name].default!r}")
     parser.add_argument("--augment", dest="augment", action="store_true", default=None,
                         help="the 8 rotations / flips of each window as augmentation (default off)")
+    parser.add_argument("--prune-decoder", dest="prune_decoder", action="store_true", default=None,
+                        help="with --init-matching-from: a narrower decoder starts as the checkpoint's, pruned to the channels "
+                             "with the largest BatchNorm scales (default: fresh)")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
 

@@ -52,7 +52,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from senseexpo_gym.atomic import atomic_write, remove_stale_temp_files
+from senseexpo_gym.atomic import atomic_write, content_sha256, remove_stale_temp_files
 from senseexpo_gym.errors import ConfigError, MapNotFoundError, PredictorError
 from senseexpo_gym.predictors.base import UNCERTAIN_CHANNEL
 from senseexpo_gym.predictors.checkpoint import load_checkpoint, load_matching_weights, load_weights_into, save_checkpoint
@@ -112,7 +112,9 @@ class TrainConfig:
     Distillation (for a slimmer net, e.g. ``senseexpo-slim-s``): ``teacher`` (a checkpoint path or shipped name) adds
     ``distill_weight`` x the mean |p_student - p_teacher| over the window to the loss, the teacher frozen in eval mode;
     ``init_matching_from`` starts the student from every tensor of that checkpoint whose name and shape match its own
-    (the encoder and global branch of a full-width teacher), the rest freshly initialised.
+    (the encoder and global branch of a full-width teacher), the rest freshly initialised, or with ``prune_decoder`` the
+    narrower decoder pruned from the checkpoint's (the channels with the largest BatchNorm scales). The resume state
+    records the teacher file's SHA-256 and refuses to continue against other weights.
     """
 
     data_dir: str
@@ -145,6 +147,7 @@ class TrainConfig:
     teacher: str | None = None
     distill_weight: float = 1.0
     init_matching_from: str | None = None
+    prune_decoder: bool = False
 
     def __post_init__(self) -> None:
         def bad(name: str, why: str) -> ConfigError:
@@ -173,6 +176,10 @@ class TrainConfig:
             raise bad("ema_decay", "must be in [0, 1) (0 = no EMA)")
         if self.init_from is not None and self.init_matching_from is not None:
             raise bad("init_matching_from", "give init_from (every tensor) or init_matching_from (the matching ones), not both")
+        if not isinstance(self.prune_decoder, bool):
+            raise bad("prune_decoder", "must be True or False")
+        if self.prune_decoder and self.init_matching_from is None:
+            raise bad("prune_decoder", "prunes the decoder of init_matching_from: give that checkpoint too")
         if self.time_budget_s is not None and not self.time_budget_s > 0:
             raise bad("time_budget_s", "must be a positive number of seconds or None")
         if self.device not in ("auto", "cpu", "cuda") and not self.device.startswith("cuda:"):
@@ -393,12 +400,14 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
         load_weights_into(_init_checkpoint_path(config.init_from), generator)
     initialised_from: dict[str, Any] = {}
     if config.init_matching_from is not None:
-        initialised_from = load_matching_weights(_init_checkpoint_path(config.init_matching_from), generator)
-        log.info("initialised %d tensors from %s (%d left fresh)", len(initialised_from["loaded"]), config.init_matching_from,
-                 len(initialised_from["fresh"]))
-    teacher = None
+        initialised_from = load_matching_weights(_init_checkpoint_path(config.init_matching_from), generator, config.prune_decoder)
+        log.info("initialised %d tensors from %s (%d pruned, %d left fresh)", len(initialised_from["loaded"]), config.init_matching_from,
+                 len(initialised_from["pruned"]), len(initialised_from["fresh"]))
+    teacher, teacher_sha256 = None, None
     if config.teacher is not None:
-        teacher, _ = load_checkpoint(_init_checkpoint_path(config.teacher))
+        teacher_path = _init_checkpoint_path(config.teacher)
+        teacher_sha256 = content_sha256(teacher_path)
+        teacher, _ = load_checkpoint(teacher_path)
         teacher = teacher.to(device).eval()
         for parameter in teacher.parameters():
             parameter.requires_grad_(False)
@@ -422,7 +431,7 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
     remove_stale_temp_files(out.parent, [out.name, state_path.name, best_path(out).name])
     step, elapsed_s, history = 0, 0.0, []
     if state_path.is_file():
-        step, elapsed_s, history = _restore(state_path, config, use_resnet_pl, generator, discriminator, opt_g, opt_d, ema)
+        step, elapsed_s, history = _restore(state_path, config, use_resnet_pl, generator, discriminator, opt_g, opt_d, ema, teacher_sha256)
         log.info("resumed %s at step %d (%.0f s trained)", state_path, step, elapsed_s)
 
     order = _BatchOrder(len(dataset), config.seed)
@@ -446,7 +455,8 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
             "parameters": count_parameters(generator),
             "device": str(device),
             **({"initialised_from": {"checkpoint": config.init_matching_from, "tensors": len(initialised_from["loaded"]),
-                                     "fresh": initialised_from["fresh"]}} if initialised_from else {}),
+                                     "pruned": initialised_from["pruned"], "fresh": initialised_from["fresh"]}} if initialised_from else {}),
+            **({"teacher_sha256": teacher_sha256} if teacher_sha256 else {}),
         }
 
     def shipped() -> OccupancyNet:
@@ -459,7 +469,7 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
             "step": step, "elapsed_s": elapsed_s, "history": history, "recipe": config.to_dict(), "resnet_pl": use_resnet_pl,
             "generator": generator.state_dict(), "discriminator": discriminator.state_dict(),
             "opt_g": opt_g.state_dict(), "opt_d": opt_d.state_dict(),
-            "torch_rng": torch.get_rng_state(),
+            "torch_rng": torch.get_rng_state(), "teacher_sha256": teacher_sha256,
         }
         if ema is not None:
             state["ema"] = ema.state_dict()
@@ -530,11 +540,13 @@ def _init_checkpoint_path(spec: str) -> Path:
 
 
 def _restore(path: Path, config: TrainConfig, use_resnet_pl: bool, generator: OccupancyNet, discriminator: PatchDiscriminator,
-             opt_g: torch.optim.Optimizer, opt_d: torch.optim.Optimizer, ema: torch.nn.Module | None = None) -> tuple[int, float, list[dict[str, float]]]:
+             opt_g: torch.optim.Optimizer, opt_d: torch.optim.Optimizer, ema: torch.nn.Module | None = None,
+             teacher_sha256: str | None = None) -> tuple[int, float, list[dict[str, float]]]:
     """Load the resume state of ``path`` into the given modules / optimizers; returns (step, elapsed_s, history).
 
     A run resumes only with the loss it started with: a ResNetPL term that appeared or
-    disappeared since (weights file added or removed) is refused with a clear error.
+    disappeared since (weights file added or removed), or a distillation teacher whose file
+    content changed (a shipped name promoted to new weights meanwhile), is refused with a clear error.
     """
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
@@ -546,6 +558,11 @@ def _restore(path: Path, config: TrainConfig, use_resnet_pl: bool, generator: Oc
                 f"resume state {path} was trained {'with' if started_with else 'without'} the ResNetPL loss but it is now "
                 f"{'available' if use_resnet_pl else 'unavailable'}; restore the weights file, set resnet_pl_weight to 0, "
                 "or use another out path")
+        started_teacher = state.get("teacher_sha256")
+        if started_teacher != teacher_sha256 and (started_teacher or teacher_sha256):
+            raise PredictorError(
+                f"resume state {path} was distilled from a teacher of sha256 {started_teacher or '<none>'}, but teacher "
+                f"{config.teacher!r} is now sha256 {teacher_sha256 or '<none>'}; resume with that teacher's file, or use another out path")
         generator.load_state_dict(state["generator"])
         discriminator.load_state_dict(state["discriminator"])
         opt_g.load_state_dict(state["opt_g"])

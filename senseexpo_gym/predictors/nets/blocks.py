@@ -269,6 +269,50 @@ class UNetBackbone(nn.Module):
             self.decoder.append(UpConcatBlock(in_up, widths[level], decoder_widths[level], convs_per_level, dropout))
         self.head = nn.Conv2d(decoder_widths[0], 1, kernel_size=1)
 
+    def pruned_decoder_state(self, wider: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        """This backbone's decoder and head tensors cut from the state dict of a same-encoder backbone with a wider decoder.
+
+        Structured pruning as in network slimming (Liu et al. 2017): each convolution keeps the output channels whose
+        BatchNorm scale |gamma| is largest, each deconvolution the channels its next convolution weighs most (L1 of
+        their input slices); every following tensor keeps the matching input channels, so a student starts from the
+        teacher's strongest paths instead of from scratch. Keys are relative to the backbone (``decoder.0.up.weight``).
+        """
+        own = self.state_dict()
+        pruned: dict[str, torch.Tensor] = {}
+
+        def strongest(scores: torch.Tensor, count: int) -> torch.Tensor:
+            return torch.sort(torch.topk(scores, count).indices).values
+
+        previous: torch.Tensor | None = None  # input channels the next tensor keeps (None = all: the bottleneck)
+        for b, block in enumerate(self.decoder):
+            key = f"decoder.{b}."
+            up_weight = wider[key + "up.weight"]
+            if previous is not None:
+                up_weight = up_weight[previous]
+            first_conv = wider[key + "convs.0.0.weight"]
+            wide_up = up_weight.shape[1]
+            if first_conv.shape[0] != wide_up or own[key + "up.weight"].shape[1] > wide_up:
+                raise PredictorError(f"cannot prune decoder block {b}: the source's widths do not contain this backbone's")
+            up_keep = strongest(first_conv[:, :wide_up].abs().sum(dim=(0, 2, 3)), own[key + "up.weight"].shape[1])
+            pruned[key + "up.weight"] = up_weight[:, up_keep]
+            pruned[key + "up.bias"] = wider[key + "up.bias"][up_keep]
+            skip = torch.arange(wide_up, first_conv.shape[1])
+            previous = torch.cat([up_keep, skip])
+            for j in range(len(block.convs)):
+                conv, norm = f"{key}convs.{j}.0.", f"{key}convs.{j}.1."
+                keep = strongest(wider[norm + "weight"].abs(), own[conv + "weight"].shape[0])
+                pruned[conv + "weight"] = wider[conv + "weight"][keep][:, previous]
+                for name in ("weight", "bias", "running_mean", "running_var"):
+                    pruned[norm + name] = wider[norm + name][keep]
+                pruned[norm + "num_batches_tracked"] = wider[norm + "num_batches_tracked"]
+                previous = keep
+        pruned["head.weight"] = wider["head.weight"][:, previous]
+        pruned["head.bias"] = wider["head.bias"]
+        mis_shaped = [name for name, tensor in pruned.items() if tensor.shape != own[name].shape]
+        if mis_shaped or set(pruned) != {name for name in own if name.startswith(("decoder.", "head."))}:
+            raise PredictorError(f"cannot prune the decoder: tensors {mis_shaped or sorted(set(own) ^ set(pruned))} do not fit")
+        return {name: tensor.clone() for name, tensor in pruned.items()}
+
     def encode(self, x: torch.Tensor) -> list[torch.Tensor]:
         """Features of every encoder level, full resolution first, bottleneck last."""
         features = []
