@@ -214,11 +214,19 @@ def perceptual_available() -> bool:
 
 def score_windows(specs: Sequence[str], data_dir: Path, limit: int | None) -> dict[str, dict[str, Any]]:
     """Per predictor: PSNR / SSIM over whole windows and NLL / ECE over the unobserved cells (one forward pass),
-    plus LPIPS / FID when their weights exist."""
+    plus LPIPS / FID when their weights exist. A ``<name>-calibrated`` spec whose ``<name>`` is also scored is its
+    shipped temperature applied to ``<name>``'s logits (checked fresh by loading it), not a second forward pass."""
+    from senseexpo_gym.predictors.calibrated import CALIBRATED_SUFFIX, load_calibrated
     from senseexpo_gym.research.calibration import evaluate_calibration
     from senseexpo_gym.research.cli import evaluate_predictors
 
-    rows = {row["predictor"]: row for row in evaluate_calibration(specs, data_dir, limit)}
+    also_at: dict[str, list[tuple[str, float]]] = {}
+    for spec in specs:
+        base = spec[: -len(CALIBRATED_SUFFIX)] if spec.endswith(CALIBRATED_SUFFIX) else None
+        if base in specs:
+            also_at.setdefault(base, []).append((spec, load_calibrated(spec).temperature))
+    scored_alone = [spec for spec in specs if not any(spec == name for rows in also_at.values() for name, _ in rows)]
+    rows = {row["predictor"]: row for row in evaluate_calibration(scored_alone, data_dir, limit, also_at=also_at)}
     perceptual = ({row["predictor"]: row for row in evaluate_predictors(specs, data_dir, limit)} if perceptual_available() else {})
     for spec, row in rows.items():
         row.pop("reliability", None)

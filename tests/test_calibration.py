@@ -21,6 +21,7 @@ from senseexpo_gym.research.calibration import (
     CalibrationAccumulator,
     band_fraction,
     calibration_metrics,
+    evaluate_calibration,
     expected_calibration_error,
     fit_temperature,
     negative_log_likelihood,
@@ -206,6 +207,22 @@ def test_shipped_model_on_real_training_floor_windows_gives_finite_calibration_s
     assert scores["senseexpo-s"]["band_fraction"] < 0.10
     assert scores["senseexpo-s-calibrated"]["band_fraction"] > scores["senseexpo-s"]["band_fraction"] + 0.05
     assert scores["senseexpo-s-calibrated"]["nll"] < scores["senseexpo-s"]["nll"]
+
+
+def test_an_extra_temperature_row_scores_as_the_calibrated_predictor_does(kth_training_floor_dataset):
+    """``also_at`` re-scales the base net's logits: the same row as scoring the calibrated predictor on its own."""
+    temperature = make_predictor("unet-s-calibrated").temperature
+    alone = {row["predictor"]: row for row in evaluate_calibration(["unet-s-calibrated"], kth_training_floor_dataset)}
+    shared = {row["predictor"]: row for row in evaluate_calibration(["unet-s"], kth_training_floor_dataset,
+                                                                    also_at={"unet-s": [("unet-s-calibrated", temperature)]})}
+    assert list(shared) == ["unet-s", "unet-s-calibrated"]
+    for key in ("temperature", "cells", "ece", "nll", "brier", "band_fraction", "psnr", "ssim"):
+        assert shared["unet-s-calibrated"][key] == pytest.approx(alone["unet-s-calibrated"][key], rel=1e-5, abs=1e-7), key
+    assert shared["unet-s"]["nll"] != pytest.approx(shared["unet-s-calibrated"]["nll"], rel=1e-3)
+    with pytest.raises(ConfigError, match="no logits"):
+        evaluate_calibration(["smoothing"], kth_training_floor_dataset, also_at={"smoothing": [("x", 2.0)]})
+    with pytest.raises(ConfigError, match="temperature"):
+        evaluate_calibration(["unet-s"], kth_training_floor_dataset, also_at={"unet-s": [("x", 0.0)]})
 
 
 def test_eval_predictor_calibration_flag_and_calibrate_cli(kth_training_floor_dataset, tmp_path, capsys):

@@ -417,6 +417,7 @@ def evaluate_calibration(
     chunk_samples: int = 64,
     image_scores: bool = True,
     progress: Callable[[str], None] | None = None,
+    also_at: Mapping[Any, Sequence[tuple[str, float]]] | None = None,
 ) -> list[dict[str, Any]]:
     """Calibration rows for each predictor spec (name, checkpoint path or instance) on a local-window dataset.
 
@@ -426,7 +427,9 @@ def evaluate_calibration(
     chunk for both rows (the logits are reused). Row keys: ``predictor``, ``temperature``,
     ``samples``, ``cells``, ``ece``, ``nll``, ``brier``, ``band_fraction``, ``psnr``, ``ssim``
     (over whole windows, as in Table I; with ``image_scores``), ``reliability``, and for fitted
-    rows ``fit_nll_before`` / ``fit_nll_after`` (logit-space NLL on ``fit_dir``).
+    rows ``fit_nll_before`` / ``fit_nll_after`` (logit-space NLL on ``fit_dir``). ``also_at`` maps a spec to extra
+    ``(row name, temperature)`` rows scored from the same logits (a shipped ``-calibrated`` temperature without a
+    second forward pass of its network).
     """
     from senseexpo_gym.predictors.registry import make_predictor
 
@@ -442,6 +445,13 @@ def evaluate_calibration(
                 progress(f"fitting the temperature of {label} on {fit_dir}")
             fit = fit_predictor_temperature(predictor, fit_dir, fit_limit, chunk_samples)
             variants.append((f"{label} @ T fitted", fit.temperature, {"fit_nll_before": fit.nll_before, "fit_nll_after": fit.nll_after}))
+        extra_rows = list((also_at or {}).get(spec, ())) if isinstance(spec, (str, Path)) else []
+        if extra_rows and not has_logits:
+            raise ConfigError(f"also_at {label!r}: the predictor has no logits to re-scale (not a torch network)")
+        for name, temperature in extra_rows:
+            if not (isinstance(temperature, (int, float)) and math.isfinite(temperature) and temperature > 0):
+                raise ConfigError(f"also_at {label!r} row {name!r}: temperature must be a finite number > 0, got {temperature!r}")
+            variants.append((name, float(temperature), {}))
         accumulators = [CalibrationAccumulator(n_bins) for _ in variants]
         psnr_values: list[list[np.ndarray]] = [[] for _ in variants]
         ssim_values: list[list[np.ndarray]] = [[] for _ in variants]
