@@ -309,8 +309,9 @@ class UNetBackbone(nn.Module):
         pruned["head.weight"] = wider["head.weight"][:, previous]
         pruned["head.bias"] = wider["head.bias"]
         mis_shaped = [name for name, tensor in pruned.items() if tensor.shape != own[name].shape]
-        if mis_shaped or set(pruned) != {name for name in own if name.startswith(("decoder.", "head."))}:
-            raise PredictorError(f"cannot prune the decoder: tensors {mis_shaped or sorted(set(own) ^ set(pruned))} do not fit")
+        unfilled = sorted({name for name in own if name.startswith(("decoder.", "head."))} - set(pruned))
+        if mis_shaped or unfilled:
+            raise PredictorError(f"cannot prune the decoder: tensors {mis_shaped or unfilled} do not fit")
         return {name: tensor.clone() for name, tensor in pruned.items()}
 
     def encode(self, x: torch.Tensor) -> list[torch.Tensor]:
