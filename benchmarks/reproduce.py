@@ -126,9 +126,9 @@ def ensure_dataset(work: Path, spec: DatasetSpec, tiny: bool, data_root: Path | 
     return out
 
 
-def provenance(argv: Sequence[str], started: float) -> str:
-    """The markdown lines saying how a result was made: command, commit / code identity, machine, date, wall time."""
-    from senseexpo_gym.evaluation.fingerprint import describe_code
+def provenance(argv: Sequence[str], started: float, code: str) -> str:
+    """The markdown lines saying how a result was made: command, commit / code identity (``code``, taken when the
+    command started: a commit made while it ran did not make the result), machine, date, wall time."""
     from senseexpo_gym.evaluation.report import machine_description
 
     command = "python benchmarks/reproduce.py " + " ".join(argv)
@@ -137,7 +137,7 @@ def provenance(argv: Sequence[str], started: float) -> str:
     return "\n".join([
         "## How this was made", "",
         f"- Command: `{command}`",
-        f"- Code: {describe_code()}",
+        f"- Code: {code}",
         f"- Machine: {machine_description()}",
         f"- Date: {date}; wall time {wall_s / 60:.1f} min",
     ]) + "\n"
@@ -340,7 +340,7 @@ def finish(args: argparse.Namespace, argv: Sequence[str], started: float, name: 
            rows: Sequence[dict[str, Any]]) -> int:
     """Write ``README.md`` (with the provenance) and ``<name>.csv`` into ``args.out``; print the markdown."""
     text = "\n".join(lines) + "\n" + ("\n**Tiny mode (`--tiny`): a handful of samples; the numbers mean nothing.**\n" if args.tiny else "")
-    text += "\n" + provenance(argv, started)
+    text += "\n" + provenance(argv, started, args.code)
     atomic_write_bytes(args.out / "README.md", text.encode())
     write_csv(args.out / f"{name}.csv", rows)
     print(text)
@@ -621,6 +621,9 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parse_args(argv)
+    from senseexpo_gym.evaluation.fingerprint import describe_code
+
+    args.code = describe_code()  # the code that runs, recorded before it runs
     if args.data_root is not None:
         os.environ["SENSEEXPO_DATA"] = str(args.data_root)
     try:

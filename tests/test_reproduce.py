@@ -97,7 +97,20 @@ def test_table2_tiny_and_its_split_guard(work: Path, tmp_path: Path, one_torch_t
     assert code == 2 and not refused.exists() and not (tmp_path / "refused-work").exists()
 
 
-def test_table4_tiny(tmp_path: Path) -> None:
+def test_table4_tiny(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from senseexpo_gym.evaluation import fingerprint
+
+    # a commit made while a command runs (here: just before it writes its README) must not be named as the code that
+    # made its result
+    checkout = {"commit": "at-start"}
+    monkeypatch.setattr(fingerprint, "describe_code", lambda: f"senseexpo_gym 0.1.0 (commit {checkout['commit']})")
+    write_results = reproduce.finish
+
+    def committed_meanwhile(*args: object, **kwargs: object) -> int:
+        checkout["commit"] = "made-meanwhile"
+        return write_results(*args, **kwargs)
+
+    monkeypatch.setattr(reproduce, "finish", committed_meanwhile)
     out = tmp_path / "table4"
     assert reproduce.main(["table4", "--tiny", "--threads", "1", "--out", str(out)]) == 0
     rows = rows_of(out / "table4.csv")
@@ -109,6 +122,7 @@ def test_table4_tiny(tmp_path: Path) -> None:
     readme = (out / "README.md").read_text()
     assert "| Jetson AGX Orin (32 GB) | CPU | 10 | 332.010 |" in readme
     assert_provenance(readme, "table4 --tiny")
+    assert "commit at-start" in readme and "made-meanwhile" not in readme
 
 
 def test_table4_refuses_too_few_runs(tmp_path: Path) -> None:
