@@ -225,7 +225,8 @@ def score_windows(specs: Sequence[str], data_dir: Path, limit: int | None) -> di
         base = spec[: -len(CALIBRATED_SUFFIX)] if spec.endswith(CALIBRATED_SUFFIX) else None
         if base in specs:
             also_at.setdefault(base, []).append((spec, load_calibrated(spec).temperature))
-    scored_alone = [spec for spec in specs if not any(spec == name for rows in also_at.values() for name, _ in rows)]
+    from_shared_logits = {name for extra_rows in also_at.values() for name, _ in extra_rows}
+    scored_alone = [spec for spec in specs if spec not in from_shared_logits]
     rows = {row["predictor"]: row for row in evaluate_calibration(scored_alone, data_dir, limit, also_at=also_at)}
     perceptual = ({row["predictor"]: row for row in evaluate_predictors(specs, data_dir, limit)} if perceptual_available() else {})
     for spec, row in rows.items():
