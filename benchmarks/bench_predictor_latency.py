@@ -37,7 +37,7 @@ import torch
 from senseexpo_gym.predictors.nets import OccupancyNet, SenseExpoNet, SenseExpoNetConfig, UNet, UNetConfig, count_parameters
 from senseexpo_gym.predictors.pretrained import pretrained_checkpoint_path
 from senseexpo_gym.predictors.registry import make_predictor
-from senseexpo_gym.predictors.torch_predictor import TorchPredictor, _cpu_session, export_onnx
+from senseexpo_gym.predictors.torch_predictor import TorchPredictor, onnx_cpu_session, export_onnx
 
 WINDOW_CELLS = 256
 TARGET_MS = 30.0
@@ -88,7 +88,7 @@ def build_paths(model: OccupancyNet, x: torch.Tensor, compile_model: bool, onnx_
         onnx_path = export_onnx(model, onnx_dir / f"{model.arch_name}.onnx", WINDOW_CELLS)
         x_np = x.numpy()
         for name, spinning in (("onnxruntime", True), ("ort-no-spin", False)):
-            session = _cpu_session(onnx_path, torch.get_num_threads(), allow_spinning=spinning)  # the env's session options
+            session = onnx_cpu_session(onnx_path, torch.get_num_threads(), allow_spinning=spinning)  # the env's session options
             paths[name] = lambda session=session: session.run(None, {"windows": x_np})[0]
     except ModuleNotFoundError as exc:
         print(f"    ONNX Runtime path skipped: {exc}")

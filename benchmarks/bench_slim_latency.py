@@ -27,7 +27,7 @@ import torch  # noqa: E402
 from bench_predictor_latency import realistic_window  # noqa: E402
 from senseexpo_gym.predictors.checkpoint import load_checkpoint  # noqa: E402
 from senseexpo_gym.predictors.nets import SenseExpoNet, SenseExpoNetConfig, count_parameters  # noqa: E402
-from senseexpo_gym.predictors.torch_predictor import _cpu_session, export_onnx  # noqa: E402
+from senseexpo_gym.predictors.torch_predictor import onnx_cpu_session, export_onnx  # noqa: E402
 
 TARGET_MS = 15.0
 
@@ -35,7 +35,7 @@ TARGET_MS = 15.0
 def time_session(path: Path, window: object, threads: int, runs: int, warmup: int = 5) -> list[float]:
     """Milliseconds per call of one ONNX Runtime session (the env's options, intra-op spinning on), ``runs`` calls after
     ``warmup``."""
-    session = _cpu_session(path, threads, allow_spinning=True)
+    session = onnx_cpu_session(path, threads, allow_spinning=True)
     times = []
     for i in range(warmup + runs):
         started = time.perf_counter()

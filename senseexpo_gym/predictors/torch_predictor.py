@@ -116,7 +116,7 @@ def checkpoint_onnx_path(checkpoint: str | Path) -> Path:
 def _graph_checkpoint_sha256(onnx_path: str, size: int, mtime_ns: int) -> str | None:
     """The checkpoint SHA-256 recorded in an ONNX file's metadata (None when absent or unreadable); cached per file version."""
     try:
-        session = _cpu_session(Path(onnx_path), 1, False)
+        session = onnx_cpu_session(Path(onnx_path), 1, False)
     except PredictorError:  # a corrupt graph is no graph: the predictor runs with torch
         return None
     return session.get_modelmeta().custom_metadata_map.get(ONNX_CHECKPOINT_SHA256_KEY)
@@ -137,7 +137,7 @@ def onnx_runtime_graph(checkpoint: str | Path) -> Path | None:
     return None
 
 
-def _cpu_session(path: Path, num_threads: int | None, allow_spinning: bool | None) -> Any:
+def onnx_cpu_session(path: str | os.PathLike, num_threads: int | None = None, allow_spinning: bool | None = None) -> Any:
     """An ONNX Runtime CPU session: ``num_threads`` intra-op threads (None: torch's count, one in the evaluation's pool
     workers); idle threads spin when ``allow_spinning`` (None: unless ``OMP_WAIT_POLICY=PASSIVE``, as torch's OpenMP)."""
     import onnxruntime
@@ -161,7 +161,7 @@ def _cpu_session(path: Path, num_threads: int | None, allow_spinning: bool | Non
 class _OnnxLogits:
     """An ONNX Runtime session over a logits graph: (N, C, S, S) float32 -> (N, 1, S, S) float32 logits.
 
-    Threads and spinning as :func:`_cpu_session` chooses by default: on 2 threads spinning measured 17.7 vs 29.2 ms per
+    Threads and spinning as :func:`onnx_cpu_session` chooses by default: on 2 threads spinning measured 17.7 vs 29.2 ms per
     SenseExpoNet-S window, but on cores shared with other busy processes it collapses as torch's OpenMP does.
     A forked child (whose copy of the session has lost its threads) and an unpickled copy build their own session.
     """
@@ -171,7 +171,7 @@ class _OnnxLogits:
         self._open()
 
     def _open(self) -> None:
-        self.session = _cpu_session(self.path, None, None)
+        self.session = onnx_cpu_session(self.path, None, None)
         (self.input,) = self.session.get_inputs()
         self.window_shape = tuple(self.input.shape[1:])
         self._pid = os.getpid()
@@ -455,7 +455,7 @@ class OnnxRuntimePredictor(Predictor):
         path = Path(path)
         if not path.is_file():
             raise MapNotFoundError(f"ONNX file {path} does not exist")
-        self.session = _cpu_session(path, num_threads, allow_spinning)
+        self.session = onnx_cpu_session(path, num_threads, allow_spinning)
         inputs = self.session.get_inputs()
         if len(inputs) != 1 or len(inputs[0].shape) != 4:
             raise PredictorError(f"ONNX file {path} is not a window predictor: expected one (N, C, S, S) input, got {[(i.name, i.shape) for i in inputs]}")
