@@ -11,7 +11,7 @@ import torch
 from senseexpo_gym.errors import ConfigError
 from senseexpo_gym.predictors.checkpoint import load_checkpoint
 from senseexpo_gym.research import training
-from senseexpo_gym.research.training import TrainConfig, augment_batch, dihedral, lr_factor, make_ema, resume_path, train
+from senseexpo_gym.research.training import TrainConfig, augment_batch, dihedral, lr_factor, make_ema, resume_path, train, update_ema
 from training_data import training_windows
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -70,6 +70,23 @@ def test_ema_keeps_the_moving_average_by_hand():
     assert float(ema.module.weight.detach()) == pytest.approx(1.58)
 
 
+def test_a_delayed_ema_copies_the_weights_until_its_start_step_then_averages_by_hand():
+    module = torch.nn.Linear(1, 1, bias=False)
+    ema = make_ema(module, decay=0.9)
+    seen = []
+    for step, value in enumerate((1.0, 3.0, 5.0, 7.0), start=1):
+        with torch.no_grad():
+            module.weight.fill_(value)
+        update_ema(ema, module, step, start_step=2)
+        seen.append(float(ema.module.weight.detach()))
+    # steps 1-2 copy (1, 3); step 3: 0.9 * 3 + 0.1 * 5 = 3.2; step 4: 0.9 * 3.2 + 0.1 * 7 = 3.58
+    assert seen == pytest.approx([1.0, 3.0, 3.2, 3.58])
+    with pytest.raises(ConfigError, match="ema_start_step.*needs an EMA"):
+        TrainConfig(data_dir="d", out="o.pt", ema_start_step=5)
+    with pytest.raises(ConfigError, match="ema_start_step.*int >= 0"):
+        TrainConfig(data_dir="d", out="o.pt", ema_decay=0.9, ema_start_step=-1)
+
+
 def test_bad_recipe_values_are_named():
     for field, value, match in (("lr_schedule", "step", "lr_schedule"), ("ema_decay", 1.0, "ema_decay"),
                                 ("accumulate_steps", 0, "accumulate_steps"), ("warmup_steps", 5, "warmup_steps"),
@@ -122,9 +139,9 @@ def test_train_command_takes_the_recipe_flags(tiny_dataset, tmp_path, monkeypatc
     monkeypatch.setenv("SENSEEXPO_WEIGHTS", str(tmp_path))
     out = tmp_path / "cli.pt"
     argv = ["--data", str(tiny_dataset), "--out", str(out), "--steps", "2", "--batch-size", "2", "--augment", "--accumulate-steps", "2",
-            "--lr-schedule", "cosine", "--warmup-steps", "1", "--ema-decay", "0.9", "--no-progress"]
+            "--lr-schedule", "cosine", "--warmup-steps", "1", "--ema-decay", "0.9", "--ema-start-step", "1", "--no-progress"]
     assert train_main(argv) == 0
     recipe = load_checkpoint(out)[1]["extra"]["recipe"]
-    assert (recipe["augment"], recipe["accumulate_steps"], recipe["lr_schedule"], recipe["warmup_steps"], recipe["ema_decay"]) == (
-        True, 2, "cosine", 1, 0.9)
+    assert (recipe["augment"], recipe["accumulate_steps"], recipe["lr_schedule"], recipe["warmup_steps"], recipe["ema_decay"],
+            recipe["ema_start_step"]) == (True, 2, "cosine", 1, 0.9, 1)
     assert train_main([*argv[:-1], "--lr-schedule", "linear"]) == 2  # a bad value: one line, status 2

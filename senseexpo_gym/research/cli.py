@@ -151,10 +151,11 @@ def train_main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", default=None, help="model checkpoint to write (.pt)")
     for name in ("arch", "steps", "time_budget_s", "batch_size", "lr", "disc_lr", "adv_weight", "resnet_pl_weight", "l1_weight", "bce_weight",
                  "seed", "val_every", "val_samples", "checkpoint_every", "num_threads", "device", "init_from", "accumulate_steps",
-                 "lr_schedule", "warmup_steps", "lr_min_fraction", "ema_decay", "teacher", "distill_weight", "init_matching_from"):
+                 "lr_schedule", "warmup_steps", "lr_min_fraction", "ema_decay", "ema_start_step", "teacher", "distill_weight",
+                 "init_matching_from"):
         kind = {"arch": str, "device": str, "init_from": str, "teacher": str, "init_matching_from": str, "lr_schedule": str, "steps": int, "batch_size": int, "seed": int,
                 "val_every": int, "val_samples": int, "checkpoint_every": int, "num_threads": int, "accumulate_steps": int,
-                "warmup_steps": int}.get(name, float)
+                "warmup_steps": int, "ema_start_step": int}.get(name, float)
         parser.add_argument("--" + name.replace("_", "-"), dest=name, type=kind, default=None, help=f"default {fields[name].default!r}")
     parser.add_argument("--augment", dest="augment", action="store_true", default=None,
                         help="the 8 rotations / flips of each window as augmentation (default off)")
@@ -492,7 +493,7 @@ def promote_main(argv: Sequence[str] | None = None) -> int:
               f"{record.shipped_psnr:.3f} / {record.shipped_ssim:.4f} on {record.windows} windows -> "
               f"{'promoted' if record.promoted else 'kept the shipped weights'}")
         if record.promoted:
-            print(f"next: re-fit its temperature (senseexpo-calibrate --update-shipped --data VAL_DIR), "
+            print("next: re-fit its temperature (senseexpo-calibrate --update-shipped --data VAL_DIR), "
                   + ("re-export its ONNX graph (senseexpo_gym.predictors.pretrained.export_shipped_graphs), " if args.shipped in ONNX_GRAPHS else "")
                   + "and regenerate the model card's figures")
         return 0

@@ -107,7 +107,9 @@ class TrainConfig:
     their value to ``lr_min_fraction`` of it over ``steps`` after ``warmup_steps`` of linear warm-up;
     ``ema_decay`` > 0 keeps an exponential moving average of the generator's weights (and BatchNorm
     statistics; ``torch.optim.swa_utils.AveragedModel``), which validation scores and the checkpoint
-    holds, against the eval-mode dips of the raw weights.
+    holds, against the eval-mode dips of the raw weights; ``ema_start_step`` > 0 makes it a copy of the raw weights
+    for that many optimiser steps before it starts averaging (a run that starts far from its optimum, e.g. a pruned
+    decoder, would otherwise average in its starting point for hundreds of steps).
 
     Distillation (for a slimmer net, e.g. ``senseexpo-slim-s``): ``teacher`` (a checkpoint path or shipped name) adds
     ``distill_weight`` x the mean |p_student - p_teacher| over the window to the loss, the teacher frozen in eval mode;
@@ -144,6 +146,7 @@ class TrainConfig:
     warmup_steps: int = 0
     lr_min_fraction: float = 0.01
     ema_decay: float = 0.0
+    ema_start_step: int = 0
     teacher: str | None = None
     distill_weight: float = 1.0
     init_matching_from: str | None = None
@@ -174,6 +177,10 @@ class TrainConfig:
             raise bad("lr_min_fraction", "must be in [0, 1]")
         if not (isinstance(self.ema_decay, (int, float)) and 0 <= self.ema_decay < 1):
             raise bad("ema_decay", "must be in [0, 1) (0 = no EMA)")
+        if not (isinstance(self.ema_start_step, int) and not isinstance(self.ema_start_step, bool) and self.ema_start_step >= 0):
+            raise bad("ema_start_step", "must be an int >= 0")
+        if self.ema_start_step > 0 and self.ema_decay == 0:
+            raise bad("ema_start_step", "needs an EMA (ema_decay > 0)")
         if self.init_from is not None and self.init_matching_from is not None:
             raise bad("init_matching_from", "give init_from (every tensor) or init_matching_from (the matching ones), not both")
         if not isinstance(self.prune_decoder, bool):
@@ -230,6 +237,14 @@ def make_ema(generator: OccupancyNet, decay: float) -> torch.nn.Module:
     from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
     return AveragedModel(generator, multi_avg_fn=get_ema_multi_avg_fn(decay), use_buffers=True)
+
+
+def update_ema(ema: torch.nn.Module, generator: OccupancyNet, completed_steps: int, start_step: int = 0) -> None:
+    """Fold the generator into ``ema`` after optimiser step ``completed_steps`` (1-based): up to ``start_step`` the
+    EMA becomes a copy of the weights (AveragedModel copies when it has averaged nothing yet), averaging after."""
+    if completed_steps <= start_step:
+        ema.n_averaged.zero_()
+    ema.update_parameters(generator)
 
 
 def parse_arch(arch: str) -> tuple[str, Any, dict[str, Any]]:
@@ -505,7 +520,7 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
         if config.adv_weight > 0:
             opt_d.step()
         if ema is not None:
-            ema.update_parameters(generator)
+            update_ema(ema, generator, step + 1, config.ema_start_step)
         terms = sums
         step += 1
         elapsed_s += time.perf_counter() - started
