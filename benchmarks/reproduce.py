@@ -419,7 +419,7 @@ def table2(args: argparse.Namespace, argv: Sequence[str]) -> int:
         runs = [r for r in per_run if r["arch"] == arch]
         paper = PAPER_TABLE2.get(key) if key else None
         lpips = [r["lpips_alex"] for r in runs if isinstance(r["lpips_alex"], float)]
-        table.append([label, params_label(runs[0]["params"]), len(runs), mean_std([r["psnr"] for r in runs]),
+        table.append([label, params_label(runs[0]["params"]), len(runs), mean_std([r["steps"] for r in runs], 0), mean_std([r["psnr"] for r in runs]),
                       mean_std([r["ssim"] for r in runs], 4), mean_std(lpips, 4) if lpips else "n/a (weights absent)",
                       *(paper[:3] if paper else ("—", None, None))])
     pl_runs = sum(r["resnet_pl"] for r in per_run)
@@ -431,8 +431,9 @@ def table2(args: argparse.Namespace, argv: Sequence[str]) -> int:
              f"recipe (the paper's loss L_adv + L_1, {pl_text}; batch {recipe['batch_size']}, lr 1e-3) for "
              f"{budget} on `{train_dir}`; the final or the best-validation "
              "checkpoint, whichever scores the higher PSNR on kth-val (KTH XML training floors), is scored on the KTH test "
-             "windows. Cells: mean ± sample std over the seeds. The paper's figures are a mean over five seeds.", ""]
-    lines += markdown_table(["configuration", "params", "seeds", "PSNR (dB)", "SSIM", "LPIPS (Alex)", "paper PSNR",
+             "windows. Cells: mean ± sample std over the seeds (steps too: a budget of seconds gives a run on a busier CPU "
+             "fewer steps). The paper's figures are a mean over five seeds.", ""]
+    lines += markdown_table(["configuration", "params", "seeds", "steps", "PSNR (dB)", "SSIM", "LPIPS (Alex)", "paper PSNR",
                              "paper SSIM", "paper LPIPS"], table)
     lines += ["", "Per run: `table2.csv`.", ""]
     return finish(args, argv, started, "table2", lines, per_run)

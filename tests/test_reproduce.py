@@ -80,7 +80,7 @@ def test_table2_tiny_and_its_split_guard(work: Path, tmp_path: Path, one_torch_t
     assert_provenance(readme, "table2 --tiny")
     for arch in variants:
         psnr = [float(r["psnr"]) for r in runs if r["arch"] == arch]
-        assert f"{statistics.fmean(psnr):.3f} ± {statistics.stdev(psnr):.3f}" in readme, arch
+        assert f"| 2 | 2 ± 0 | {statistics.fmean(psnr):.3f} ± {statistics.stdev(psnr):.3f} |" in readme, arch  # seeds, steps, PSNR
     assert "| 9.026 | 0.718 |" in readme  # the paper's full model beside ours
     # the loss it states is the one the runs had: ResNetPL only where its weights were present (not on this machine)
     assert all(r["resnet_pl"] == "False" for r in runs) and "ResNetPL off: no ADE20k weights here" in readme
