@@ -14,12 +14,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from senseexpo_gym.errors import ConfigError
 from senseexpo_gym.predictors.checkpoint import load_checkpoint
 from senseexpo_gym.predictors.pretrained import pretrained_checkpoint_path
 from senseexpo_gym.predictors.registry import make_predictor
@@ -58,6 +60,9 @@ def member_rows(spec: str, data_dir: Path, floors: list[str], max_cells: int, rn
     subset = load_checkpoint(pretrained_checkpoint_path(spec))[1]["extra"]["dataset"]["floor_subset"]
     seen_floors = {floor_name(p) for p in floor_subset(split_maps("train", None), subset)}
     unseen = sorted({f for f in floors if f not in seen_floors})
+    if len(unseen) < 2 or not any(f in seen_floors for f in floors):
+        raise ConfigError(f"dataset {data_dir}: {spec} (trained on floor subset {subset}) needs windows on at least one of its own floors "
+                          f"and two it never saw; the dataset has {len(set(floors)) - len(unseen)} and {len(unseen)}")
     halves = (set(unseen[0::2]), set(unseen[1::2]))
     z, y, owner = unobserved_logits(spec, data_dir)
     keep = rng.choice(len(z), size=min(len(z), max_cells), replace=False)
@@ -78,19 +83,27 @@ def member_rows(spec: str, data_dir: Path, floors: list[str], max_cells: int, rn
     return rows
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--data", type=Path, required=True, help="a train-split window dataset (senseexpo-dataset --split train)")
     parser.add_argument("--members", nargs="+", default=["lama-s-subset-0", "lama-s-subset-1", "lama-s-subset-2"])
     parser.add_argument("--max-cells", type=int, default=4_000_000, help="unobserved cells drawn per member (memory)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    refuse_test_floors(args.data, "calibration_folds")
+    try:
+        refuse_test_floors(args.data, "calibration_folds")
+    except ConfigError as exc:
+        print(f"calibration_folds: {exc}", file=sys.stderr)
+        return 2
     floors = window_floors(args.data)
     rng = np.random.default_rng(args.seed)
-    rows = [row for spec in args.members for row in member_rows(spec, args.data, floors, args.max_cells, rng)]
+    try:
+        rows = [row for spec in args.members for row in member_rows(spec, args.data, floors, args.max_cells, rng)]
+    except ConfigError as exc:
+        print(f"calibration_folds: {exc}", file=sys.stderr)
+        return 2
     print(f"{len(floors)} windows of {len(set(floors))} training floors in {args.data}")
     print("member            trained on  fit->score  scored floors  not free: seen / scored  T seen  T unseen  ECE raw  @T seen  @T unseen")
     for row in rows:
