@@ -389,23 +389,34 @@ def table2(args: argparse.Namespace, argv: Sequence[str]) -> int:
     from senseexpo_gym.predictors.checkpoint import load_checkpoint
     from senseexpo_gym.research.cli import evaluate_predictors
     from senseexpo_gym.research.dataset import refuse_test_floors
-    from senseexpo_gym.research.training import TrainConfig, train
+    from senseexpo_gym.research.training import TrainConfig, completed_run, train
 
     started = time.perf_counter()
     if args.train_data:  # before any work: a dataset drawn from test floors never trains
         refuse_test_floors(args.train_data, "training (table2 --train-data)")
-    train_dir = Path(args.train_data) if args.train_data else ensure_dataset(args.work, DATASETS["kth-train"], args.tiny, args.data_root)
+    if args.train_data:
+        train_dir = Path(args.train_data)
+    elif args.no_train:  # named in each run's config, never read: nothing trains
+        train_dir = args.work / "datasets" / (DATASETS["kth-train"].name + ("-tiny" if args.tiny else ""))
+    else:
+        train_dir = ensure_dataset(args.work, DATASETS["kth-train"], args.tiny, args.data_root)
     val_dir = ensure_dataset(args.work, DATASETS["kth-val"], args.tiny, args.data_root)
     kth_test = ensure_dataset(args.work, DATASETS["kth-test"], args.tiny, args.data_root)
     variants = [v for v in ABLATION if not args.variants or v[2] in args.variants]
     recipe = dict(ABLATION_RECIPE, **({"batch_size": 2, "val_every": 1, "val_samples": 2, "checkpoint_every": 1} if args.tiny else {}))
     per_run: list[dict[str, Any]] = []
+    pending: list[str] = []
     for key, label, arch in variants:
         for seed in args.seeds:
             out = args.work / "runs" / f"{arch}-seed{seed}.pt"
             config = TrainConfig(data_dir=str(train_dir), val_dir=str(val_dir), out=str(out), arch=arch, seed=seed,
                                  steps=args.steps, time_budget_s=args.budget_s, progress=not args.tiny, **recipe)
-            result = train(config)  # resumes from <out>.resume.pt; returns at once when the run is complete
+            # train() resumes from <out>.resume.pt and returns at once when the run is complete; --no-train scores only those
+            result = completed_run(config) if args.no_train else train(config)
+            if result is None:
+                pending.append(f"{arch} seed {seed}")
+                print(f"{arch} seed {seed}: not trained to its budget yet (--no-train): left out", flush=True)
+                continue
             chosen, scores = select_checkpoint(out, val_dir)
             resnet_pl = bool(load_checkpoint(chosen)[1]["extra"].get("resnet_pl"))  # on only when its weights were present
             row = evaluate_predictors([str(chosen)], kth_test, TINY_SAMPLES if args.tiny else None, with_perceptual=True)[0]
@@ -417,6 +428,8 @@ def table2(args: argparse.Namespace, argv: Sequence[str]) -> int:
     table = []
     for key, label, arch in variants:
         runs = [r for r in per_run if r["arch"] == arch]
+        if not runs:
+            continue
         paper = PAPER_TABLE2.get(key) if key else None
         lpips = [r["lpips_alex"] for r in runs if isinstance(r["lpips_alex"], float)]
         table.append([label, params_label(runs[0]["params"]), len(runs), mean_std([r["steps"] for r in runs], 0), mean_std([r["psnr"] for r in runs]),
@@ -436,6 +449,10 @@ def table2(args: argparse.Namespace, argv: Sequence[str]) -> int:
     lines += markdown_table(["configuration", "params", "seeds", "steps", "PSNR (dB)", "SSIM", "LPIPS (Alex)", "paper PSNR",
                              "paper SSIM", "paper LPIPS"], table)
     lines += ["", "Per run: `table2.csv`.", ""]
+    if pending:
+        lines += [f"**Partial table** (`--no-train`): {len(pending)} of {len(pending) + len(per_run)} runs are not trained to "
+                  f"their budget yet and are left out ({', '.join(pending)}); the same command without `--no-train` trains "
+                  "them (each resumes where it stopped).", ""]
     return finish(args, argv, started, "table2", lines, per_run)
 
 
@@ -601,6 +618,8 @@ def parse_args(argv: Sequence[str]) -> argparse.Namespace:
     table2_group.add_argument("--steps", type=int, default=100_000, help="steps cap per run")
     table2_group.add_argument("--variants", nargs="+", choices=[v[2] for v in ABLATION], help="only these variants")
     table2_group.add_argument("--train-data", default=None, help="training dataset folder (default: kth-train, generated)")
+    table2_group.add_argument("--no-train", action="store_true",
+                              help="score only the runs already trained to their budget, list the others, train nothing")
     table4_group = parser.add_argument_group("table4")
     table4_group.add_argument("--runs", type=int, default=30, help="timed runs per path (>= 30)")
     table4_group.add_argument("--threads", type=int, nargs="+", default=[1, 2])

@@ -90,6 +90,14 @@ def test_table2_tiny_and_its_split_guard(work: Path, tmp_path: Path, one_torch_t
     again = rows_of(tmp_path / "again" / "table2.csv")[0]
     first = next(r for r in runs if r["arch"] == "senseexpo-s" and r["seed"] == "0")
     assert (again["train_s"], again["psnr"]) == (first["train_s"], first["psnr"])
+    # --no-train: the finished runs are scored as before, a seed never trained is listed as left out and does not train
+    partial = tmp_path / "partial"
+    assert reproduce.main(["table2", "--tiny", "--no-train", "--variants", "senseexpo-s", "--seeds", "0", "7", "--out", str(partial),
+                           "--work", str(work)]) == 0
+    scored = rows_of(partial / "table2.csv")
+    assert [(r["seed"], r["psnr"]) for r in scored] == [("0", first["psnr"])]
+    assert "1 of 2 runs are not trained to their budget yet and are left out (senseexpo-s seed 7)" in (partial / "README.md").read_text()
+    assert not (work / "runs" / "senseexpo-s-seed7.pt").exists()
     # the KTH test windows as training data: refused before any work, nothing written
     refused = tmp_path / "refused"
     code = reproduce.main(["table2", "--tiny", "--train-data", str(work / "datasets" / "kth-test-tiny"), "--out", str(refused),

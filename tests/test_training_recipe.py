@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from senseexpo_gym.errors import ConfigError
+from senseexpo_gym.errors import ConfigError, PredictorError
 from senseexpo_gym.predictors.checkpoint import load_checkpoint
 from senseexpo_gym.research import training
-from senseexpo_gym.research.training import TrainConfig, augment_batch, dihedral, lr_factor, make_ema, resume_path, train, update_ema
+from senseexpo_gym.research.training import (TrainConfig, augment_batch, completed_run, dihedral, lr_factor, make_ema, resume_path, train,
+                                             update_ema)
 from training_data import training_windows
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -116,14 +117,22 @@ def test_the_full_recipe_trains_ships_the_ema_and_resumes_identically(tiny_datas
     class Killed(Exception):
         pass
 
-    def kill_after_two(step, terms):
-        if step == 2:
+    def kill_in_step_three(step, terms):
+        if step == 3:  # on_step runs before that step's state is written: the last one on disk is step 2's
             raise Killed
 
-    with pytest.raises(Killed):  # killed right after the step-2 state was written
-        train(TrainConfig(out=str(tmp_path / "resumed.pt"), **common), on_step=kill_after_two)
+    with pytest.raises(Killed):
+        train(TrainConfig(out=str(tmp_path / "resumed.pt"), **common), on_step=kill_in_step_three)
+    # a run stopped half way is not finished; one never started neither (nothing trains either way)
+    assert completed_run(TrainConfig(out=str(tmp_path / "resumed.pt"), **common)) is None
+    assert completed_run(TrainConfig(out=str(tmp_path / "never.pt"), **common)) is None and not (tmp_path / "never.pt").exists()
+    assert completed_run(TrainConfig(out=str(tmp_path / "resumed.pt"), **{**common, "steps": 2})).step == 2  # its budget reached
     resumed = train(TrainConfig(out=str(tmp_path / "resumed.pt"), **common))
     assert resumed.step == 4
+    done = completed_run(TrainConfig(out=str(tmp_path / "resumed.pt"), **common))
+    assert (done.step, done.elapsed_s, done.checkpoint, done.history) == (resumed.step, resumed.elapsed_s, resumed.checkpoint, resumed.history)
+    with pytest.raises(PredictorError, match="architecture 'senseexpo-s', not 'unet-s'"):
+        completed_run(TrainConfig(out=str(tmp_path / "resumed.pt"), **{**common, "arch": "unet-s"}))
     again = torch.load(resumed.checkpoint, weights_only=True)["state_dict"]
     for key, tensor in shipped.items():
         assert torch.equal(tensor, again[key]), key

@@ -380,6 +380,25 @@ class TrainResult:
     last_losses: dict[str, float]
 
 
+def completed_run(config: TrainConfig) -> TrainResult | None:
+    """The run ``config`` describes as :func:`train` would return it, without training: None when it was never started
+    or has reached neither ``steps`` nor ``time_budget_s`` yet (read from its resume state; ``last_losses`` empty)."""
+    out = Path(config.out)
+    state_path = resume_path(out)
+    if not (state_path.is_file() and out.is_file()):
+        return None
+    try:
+        state = torch.load(state_path, map_location="cpu", weights_only=True)
+        arch, step, elapsed_s, history = state["recipe"]["arch"], int(state["step"]), float(state["elapsed_s"]), list(state["history"])
+    except Exception as exc:
+        raise PredictorError(f"resume state {state_path} cannot be read ({type(exc).__name__}: {' '.join(str(exc).split())[:160]})") from exc
+    if arch != config.arch:
+        raise PredictorError(f"resume state {state_path} is of architecture {arch!r}, not {config.arch!r}; use another out path")
+    if step < config.steps and (config.time_budget_s is None or elapsed_s < config.time_budget_s):
+        return None
+    return TrainResult(step, elapsed_s, out, history, {})
+
+
 class _BatchOrder:
     """Epoch-wise shuffled sample indices, reproducible from (seed, epoch) so a resumed run draws the same batches."""
 
