@@ -25,7 +25,7 @@ from senseexpo_gym.errors import ConfigError
 from senseexpo_gym.predictors.checkpoint import load_checkpoint
 from senseexpo_gym.predictors.pretrained import pretrained_checkpoint_path
 from senseexpo_gym.predictors.registry import make_predictor
-from senseexpo_gym.research.calibration import calibration_metrics, fit_temperature, unobserved_mask
+from senseexpo_gym.research.calibration import calibration_metrics, evaluate_calibration, fit_temperature, unobserved_mask
 from senseexpo_gym.research.dataset import WindowDataset, floor_name, floor_subset, refuse_test_floors, split_maps, unpack_samples
 
 
@@ -87,6 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--data", type=Path, required=True, help="a train-split window dataset (senseexpo-dataset --split train)")
     parser.add_argument("--members", nargs="+", default=["lama-s-subset-0", "lama-s-subset-1", "lama-s-subset-2"])
+    parser.add_argument("--own-floors", nargs="*", default=["senseexpo-s-calibrated"],
+                        help="also score these predictors, with their shipped temperatures, on the whole dataset (floors they trained on)")
     parser.add_argument("--max-cells", type=int, default=4_000_000, help="unobserved cells drawn per member (memory)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
@@ -110,6 +112,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{row['member']:<18} {row['subset']:>9}  {row['direction']:>10}  {row['scored_floors']:>13}  {row['not_free_seen']:>15.3f} / "
               f"{row['not_free_scored']:.3f}  {row['T_seen']:>6.2f}  {row['T_unseen']:>8.2f}  {row['ece_raw']:>7.3f}  {row['ece_T_seen']:>7.3f}  "
               f"{row['ece_T_unseen']:>9.3f}")
+    for row in evaluate_calibration(args.own_floors, args.data, image_scores=False) if args.own_floors else ():
+        print(f"{row['predictor']} (T = {row['temperature']}) on the floors it trained on: ECE {row['ece']:.3f}, NLL {row['nll']:.3f}")
     mean_seen = np.mean([r["ece_T_seen"] for r in rows])
     mean_unseen = np.mean([r["ece_T_unseen"] for r in rows])
     print(f"mean ECE on unseen floors: {mean_seen:.3f} with the temperature of the member's own floors, {mean_unseen:.3f} with one "
