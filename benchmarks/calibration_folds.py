@@ -94,14 +94,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    try:
-        refuse_test_floors(args.data, "calibration_folds")
-    except ConfigError as exc:
-        print(f"calibration_folds: {exc}", file=sys.stderr)
-        return 2
-    floors = window_floors(args.data)
     rng = np.random.default_rng(args.seed)
     try:
+        refuse_test_floors(args.data, "calibration_folds")
+        floors = window_floors(args.data)
         rows = [row for spec in args.members for row in member_rows(spec, args.data, floors, args.max_cells, rng)]
     except ConfigError as exc:
         print(f"calibration_folds: {exc}", file=sys.stderr)

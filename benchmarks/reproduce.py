@@ -104,13 +104,18 @@ def tiny_spec(spec: DatasetSpec) -> DatasetSpec:
     return DatasetSpec(spec.name, spec.split, None if spec.global_maps else TINY_SAMPLES, spec.seed, spec.global_maps)
 
 
+def dataset_dir(work: Path, spec: DatasetSpec, tiny: bool) -> Path:
+    """Where ``spec``'s dataset lives under ``work/datasets`` (a tiny set is never mistaken for the full one)."""
+    return work / "datasets" / (spec.name + ("-tiny" if tiny else ""))
+
+
 def ensure_dataset(work: Path, spec: DatasetSpec, tiny: bool, data_root: Path | None) -> Path:
     """The dataset folder of ``spec`` under ``work/datasets``: reused when its manifest matches, generated otherwise."""
     from senseexpo_gym.research.dataset import generate_dataset, split_maps
     from senseexpo_gym.research.global_maps import generate_global_dataset
 
     spec = tiny_spec(spec) if tiny else spec
-    out = work / "datasets" / (spec.name + ("-tiny" if tiny else ""))  # a tiny set is never mistaken for the full one
+    out = dataset_dir(work, spec, tiny)
     if (out / "manifest.json").is_file():
         manifest = json.loads((out / "manifest.json").read_text())
         same = manifest.get("split") == spec.split and manifest.get("seed") == spec.seed
@@ -394,10 +399,9 @@ def table2(args: argparse.Namespace, argv: Sequence[str]) -> int:
     started = time.perf_counter()
     if args.train_data:  # before any work: a dataset drawn from test floors never trains
         refuse_test_floors(args.train_data, "training (table2 --train-data)")
-    if args.train_data:
         train_dir = Path(args.train_data)
     elif args.no_train:  # named in each run's config, never read: nothing trains
-        train_dir = args.work / "datasets" / (DATASETS["kth-train"].name + ("-tiny" if args.tiny else ""))
+        train_dir = dataset_dir(args.work, DATASETS["kth-train"], args.tiny)
     else:
         train_dir = ensure_dataset(args.work, DATASETS["kth-train"], args.tiny, args.data_root)
     val_dir = ensure_dataset(args.work, DATASETS["kth-val"], args.tiny, args.data_root)

@@ -392,11 +392,18 @@ def completed_run(config: TrainConfig) -> TrainResult | None:
         arch, step, elapsed_s, history = state["recipe"]["arch"], int(state["step"]), float(state["elapsed_s"]), list(state["history"])
     except Exception as exc:
         raise PredictorError(f"resume state {state_path} cannot be read ({type(exc).__name__}: {' '.join(str(exc).split())[:160]})") from exc
+    _check_resume_arch(state_path, arch, config)
+    return None if budget_left(config, step, elapsed_s) else TrainResult(step, elapsed_s, out, history, {})
+
+
+def budget_left(config: TrainConfig, step: int, elapsed_s: float) -> bool:
+    """Whether a run at ``step`` after ``elapsed_s`` training seconds trains on: below ``steps`` and ``time_budget_s``."""
+    return step < config.steps and (config.time_budget_s is None or elapsed_s < config.time_budget_s)
+
+
+def _check_resume_arch(state_path: Path, arch: str, config: TrainConfig) -> None:
     if arch != config.arch:
         raise PredictorError(f"resume state {state_path} is of architecture {arch!r}, not {config.arch!r}; use another out path")
-    if step < config.steps and (config.time_budget_s is None or elapsed_s < config.time_budget_s):
-        return None
-    return TrainResult(step, elapsed_s, out, history, {})
 
 
 class _BatchOrder:
@@ -509,7 +516,7 @@ def train(config: TrainConfig, on_step: Callable[[int, dict[str, float]], None] 
             state["ema"] = ema.state_dict()
         atomic_write(state_path, lambda stream: torch.save(state, stream))
 
-    while step < config.steps and (config.time_budget_s is None or elapsed_s < config.time_budget_s):
+    while budget_left(config, step, elapsed_s):
         started = time.perf_counter()
         factor = lr_factor(config, step)
         for group in opt_g.param_groups:
@@ -584,8 +591,7 @@ def _restore(path: Path, config: TrainConfig, use_resnet_pl: bool, generator: Oc
     """
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
-        if state["recipe"]["arch"] != config.arch:
-            raise PredictorError(f"resume state {path} is of architecture {state['recipe']['arch']!r}, not {config.arch!r}; use another out path")
+        _check_resume_arch(path, state["recipe"]["arch"], config)
         started_with = bool(state.get("resnet_pl", False))
         if started_with != use_resnet_pl:
             raise PredictorError(
